@@ -1,0 +1,176 @@
+"""Export videodex Trajectories to a LeRobotDataset v3.0 folder, and import them back.
+
+Written with pyarrow and PyAV only (lerobot itself does not install on Python 3.11); the folder
+is laid out as lerobot 0.6.1 writes it (see `lerobot_format`) so `LeRobotDataset(repo_id,
+root=out_dir)` loads it. One LeRobot episode per Trajectory, T frames at `fps`:
+
+    action              (T, 6 + H) float32   the trajectory: wrist_x..wrist_rz, leap_0..leap_15
+                                             (or gripper), i.e. `Trajectory.actions`
+    observation.state   (T, 6 + H) float32   the state each action starts from: state[0] is
+                                             `initial_state`, state[t] = action[t - 1] (the pose
+                                             reached after the previous step)
+    observation.images.cam0   video          frame 0 is `Trajectory.image`; with `images`, the
+                                             given (T, H, W, 3) frames, else the first image
+                                             repeated (identical frames cost almost nothing)
+    timestamp, frame_index, episode_index, index, task_index   lerobot's bookkeeping
+
+The task string in meta/tasks.parquet is the Task value ("pick", "reach"). Everything lerobot
+has no column for (task, embodiment, source, initial_state, provenance, image shape) travels in
+an extra JSON string column `videodex_meta` of meta/episodes, which lerobot's loader carries
+along untouched; info.json keeps exactly lerobot's keys.
+
+Modules: `lerobot_format` (layout, schemas, meta readers), `lerobot_stats` (lerobot's stats),
+`lerobot_video` (mp4 via PyAV), `lerobot_export` (the writer), `lerobot_import` (the reader).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+import shutil
+import uuid
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from videodex.data import lerobot_format as fmt
+from videodex.data.lerobot_export import DEFAULT_CAMERA_KEY, LeRobotWriter, action_names
+from videodex.data.lerobot_format import LeRobotError, LeRobotExportError, LeRobotFormatError
+from videodex.data.lerobot_import import import_lerobot, iter_lerobot
+from videodex.data.lerobot_video import preferred_codec
+from videodex.data.trajectory import Embodiment, Trajectory
+
+__all__ = [
+    "DEFAULT_CAMERA_KEY",
+    "LeRobotError",
+    "LeRobotExportError",
+    "LeRobotExportSummary",
+    "LeRobotFormatError",
+    "action_names",
+    "export_lerobot",
+    "import_lerobot",
+    "iter_lerobot",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class LeRobotExportSummary:
+    """What `export_lerobot` wrote."""
+
+    out_dir: Path
+    repo_id: str
+    embodiment: Embodiment
+    n_episodes: int
+    n_frames: int
+    tasks: tuple[str, ...]
+    fps: int
+    video_codec: str
+    video_pix_fmt: str
+    n_data_files: int
+    n_video_files: int
+
+
+def export_lerobot(
+    trajectories: Iterable[Trajectory],
+    out_dir: Path,
+    *,
+    fps: int = 20,
+    repo_id: str = "videodex/export",
+    robot_type: str | None = None,
+    images: Iterable[np.ndarray] | None = None,
+    overwrite: bool = False,
+    camera_key: str = DEFAULT_CAMERA_KEY,
+    chunks_size: int = fmt.CHUNKS_SIZE,
+    data_files_size_in_mb: float = fmt.DATA_FILES_SIZE_IN_MB,
+    video_files_size_in_mb: float = fmt.VIDEO_FILES_SIZE_IN_MB,
+    video_codec: str | None = None,
+) -> LeRobotExportSummary:
+    """Write `trajectories` (one embodiment, one image size) as a LeRobotDataset v3.0 folder.
+
+    Args:
+        trajectories: Trajectory objects, T steps each (T may vary), frames at `fps` Hz.
+        out_dir: the dataset root; built in a temporary folder beside it and renamed into place
+            at the end, so a failed export leaves nothing (or the old folder) behind.
+        repo_id: the name to load it with, `LeRobotDataset(repo_id, root=out_dir)` (lerobot
+            keeps no repo id on disk; it is returned in the summary).
+        robot_type: info.json robot_type; default "xarm6_leap" / "xarm6_gripper".
+        images: optional (T, H, W, 3) uint8 frame sequences, one per trajectory, frame 0 equal to
+            the trajectory's image; without them the first image is repeated T times.
+        overwrite: replace an existing non-empty out_dir (refused otherwise).
+        camera_key: video feature name; chunks_size, data_files_size_in_mb and
+            video_files_size_in_mb: lerobot's file roll-over settings (written to info.json).
+        video_codec: encoder, default the first available of `lerobot_video.CODECS`
+            ("libx264rgb", bit-exact; "libx264" yuv444p is within a few levels).
+
+    Raises:
+        LeRobotExportError: no trajectories, mixed embodiments or image sizes, `images` that do
+            not match, an existing out_dir without overwrite, or non-JSON provenance.
+    """
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not overwrite and (not out_dir.is_dir() or any(out_dir.iterdir())):
+        raise LeRobotExportError(f"{out_dir}: exists and is not empty; pass overwrite=True")
+    if fps <= 0:
+        raise LeRobotExportError(f"fps must be positive, got {fps}")
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir.parent / f".{out_dir.name}.tmp-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    writer: LeRobotWriter | None = None
+    try:
+        sizes = (chunks_size, data_files_size_in_mb, video_files_size_in_mb)
+        writer = LeRobotWriter(tmp, fps, camera_key, sizes, video_codec or preferred_codec())
+        sentinel = object()
+        seqs = itertools.repeat(None) if images is None else images
+        for i, (traj, frames) in enumerate(
+            itertools.zip_longest(trajectories, seqs, fillvalue=sentinel)
+        ):
+            if traj is sentinel or frames is sentinel:
+                if images is None:
+                    break
+                raise LeRobotExportError(
+                    f"images has a different number of sequences than trajectories (at {i})"
+                )
+            writer.add(i, traj, None if frames is None else np.asarray(frames))
+        if not writer.rows:
+            raise LeRobotExportError(f"{out_dir}: no trajectories to export")
+        codec, pix_fmt, n_data = writer.finish(robot_type)
+        _replace_dir(tmp, out_dir)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    assert writer.embodiment is not None
+    return LeRobotExportSummary(
+        out_dir=out_dir,
+        repo_id=repo_id,
+        embodiment=writer.embodiment,
+        n_episodes=len(writer.rows),
+        n_frames=writer.n_frames,
+        tasks=tuple(writer.tasks),
+        fps=fps,
+        video_codec=codec,
+        video_pix_fmt=pix_fmt,
+        n_data_files=n_data,
+        n_video_files=writer.video.count,
+    )
+
+
+def _replace_dir(src: Path, dst: Path) -> None:
+    """Move the finished folder src to dst, replacing whatever dst was, with renames only."""
+    old = None
+    if dst.exists() or dst.is_symlink():
+        old = dst.parent / f".{dst.name}.old-{uuid.uuid4().hex[:8]}"
+        os.replace(dst, old)
+    try:
+        os.replace(src, dst)
+    except OSError:
+        if old is not None:
+            os.replace(old, dst)  # put the previous folder back
+        raise
+    if old is not None:
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old)
+        else:
+            old.unlink()

@@ -1,0 +1,57 @@
+"""A trained policy as a Predictor: first image + initial state -> trajectory in robot units."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from videodex.data.stats import NormStats
+from videodex.policy import checkpoint
+from videodex.policy.augment import to_float
+from videodex.policy.config import Device, PolicyConfig
+from videodex.policy.encoders import EncoderIdentity, build_encoder
+from videodex.policy.networks import TrajectoryPolicy
+
+
+class PolicyPredictor:
+    """Wraps a TrajectoryPolicy and its normaliser. Implements `videodex.data.predictor.Predictor`."""
+
+    def __init__(self, model: TrajectoryPolicy, stats: NormStats, cfg: PolicyConfig,
+                 device: str = "cpu", batch_size: int = 64) -> None:
+        self.model = model.to(device).eval()
+        self.stats, self.cfg, self.device, self.batch_size = stats, cfg, device, batch_size
+
+    @classmethod
+    def load(cls, path: str | Path, device: str = "auto") -> PolicyPredictor:
+        dev = Device(device).resolve()
+        blob = checkpoint.load(path, map_location=dev)
+        cfg: PolicyConfig = blob["policy_config"]
+        # The checkpoint holds every encoder weight: build the architecture, then load them all.
+        identity = EncoderIdentity.from_dict(blob["encoder_identity"])
+        encoder = build_encoder(identity.name, **identity.arch_dict)
+        model = TrajectoryPolicy(encoder, cfg)
+        model.load_state_dict(blob["model"])
+        return cls(model, blob["stats"], cfg, dev)
+
+    @torch.no_grad()
+    def predict_batch(self, images: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """images (B, H, W, 3) uint8; states (B, D) raw -> (B, T, D) float32 raw trajectory."""
+        images = np.asarray(images)
+        states = np.asarray(states, dtype=np.float32)
+        if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != np.uint8:
+            raise ValueError(f"images must be (B, H, W, 3) uint8, got {images.shape} {images.dtype}")
+        if states.shape != (len(images), self.cfg.action_dim):
+            raise ValueError(f"states must be ({len(images)}, {self.cfg.action_dim}), got {states.shape}")
+        out = []
+        for i in range(0, len(images), self.batch_size):
+            x = to_float(torch.from_numpy(images[i : i + self.batch_size]).to(self.device),
+                         self.cfg.image_size)
+            s = torch.from_numpy(self.stats.normalize(states[i : i + self.batch_size])).to(self.device)
+            out.append(self.stats.denormalize(self.model(s, images=x)).float().cpu().numpy())
+        return np.concatenate(out)
+
+    def predict(self, image: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """One image (H, W, 3) uint8 and state (D,) -> (T, D)."""
+        return self.predict_batch(image[None], np.asarray(state)[None])[0]

@@ -1,0 +1,251 @@
+"""Batched solver of the retargeting energy: all frames of a clip at once, vectorised in torch.
+
+Method: projected Levenberg-Marquardt on the 10 key-vector residuals, with iteratively reweighted
+least squares for the Huber loss (weight 1 inside delta, delta / |r| outside) and the analytic
+fingertip Jacobian of `leap_hand`. Every frame has its own 16 x 16 normal equations, solved in one
+batched `torch.linalg.solve`; joint limits are hard bounds (active set: joints at a bound whose
+gradient points outwards are frozen, the step is clipped into the box); each frame accepts or
+rejects its step and adapts its own damping.
+
+Schedule (`SolverConfig`):
+1. Coarse pass: every frame starts from the best of a few seed poses (or from `q_init`), so no
+   frame waits for its predecessor (a warm start from the previous frame would be a serial loop).
+2. Independent pass: frames solved without the temporal term.
+3. Coupled pass: the smoothness term joins; each frame sees its neighbours' current values
+   (Jacobi iteration), which converges because lam_smooth is small against the data term.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from videodex.retarget.hand_energy import (
+    SELECTION,
+    EnergyConfig,
+    frame_energy,
+    huber,
+    vector_weights,
+)
+from videodex.robots import leap_hand
+
+SEEDS = np.array(
+    [
+        [0.0, 0.3, 0.3, 0.3] * 3 + [0.5, 0.3, 0.2, 0.2],  # relaxed (the energy's rest pose)
+        [0.0] * 12 + [0.0, 0.0, 0.0, 0.0],  # flat
+        [0.0, 1.5, 1.2, 0.9] * 3 + [1.3, 0.5, 0.6, 0.6],  # fist
+        [0.0, 0.8, 0.7, 0.5] * 3 + [1.0, 0.3, 0.3, 0.4],  # half closed
+        [0.0, 0.7, 0.6, 0.4] * 3 + [1.6, 0.9, 0.2, 0.4],  # thumb opposed (pinch)
+        [0.3, 0.3, 0.2, 0.2, 0.0, 0.3, 0.2, 0.2, -0.3, 0.3, 0.2, 0.2, 0.3, 1.2, 0.2, 0.2],  # spread
+    ]
+)
+
+
+class SolverError(ValueError):
+    """Bad solver inputs (shapes, non-finite targets) or settings."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverConfig:
+    """Iteration counts and Levenberg-Marquardt settings."""
+
+    independent_iters: int = 15
+    coupled_iters: int = 10
+    damping: float = 1e-3  # initial LM damping, relative to diag(H)
+    step_limit: float = 0.6  # rad, per joint per iteration
+    dtype: torch.dtype = torch.float64
+
+    def __post_init__(self) -> None:
+        if self.independent_iters < 0 or self.coupled_iters < 0:
+            raise SolverError("iteration counts must be >= 0")
+        if self.damping <= 0 or self.step_limit <= 0:
+            raise SolverError("damping and step_limit must be > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class SolveResult:
+    """q: (T, 16) rad within limits; energy: (T,) per-frame energy E(q_t) in m^2."""
+
+    q: np.ndarray
+    energy: np.ndarray
+
+
+class _Problem:
+    """Tensors shared by all iterations."""
+
+    def __init__(self, v_h: Tensor, cfg: EnergyConfig, dtype: torch.dtype) -> None:
+        self.v_h = v_h
+        self.cfg = cfg
+        self.w = vector_weights(v_h, cfg)
+        self.c = torch.as_tensor(cfg.scales, dtype=dtype)
+        self.palm = torch.as_tensor(cfg.robot_palm, dtype=dtype)
+        self.sel = torch.as_tensor(SELECTION, dtype=dtype)
+        self.rest = torch.as_tensor(cfg.rest_q, dtype=dtype)
+        self.lo = torch.as_tensor(leap_hand.LOWER, dtype=dtype)
+        self.hi = torch.as_tensor(leap_hand.UPPER, dtype=dtype)
+
+    def linearize(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Residuals r (T, 10, 3) m, compact tip Jacobian (T, 3, 16) m/rad, E(q) (T,) m^2.
+
+        The compact Jacobian's column 4f + i is d tip_f / d q_{4f + i} (each tip depends on its
+        own finger only); the residual Jacobian is -c_v sum_f S[v, f] of it (S = SELECTION)."""
+        tips, jc = leap_hand.fingertips_and_finger_jacobian(q)
+        pts = torch.cat([self.palm.expand(q.shape[0], 1, 3), tips], dim=1)
+        r = self.v_h - self.c[:, None] * (self.sel @ pts)
+        n = torch.sqrt((r * r).sum(-1) + 1e-18)
+        e = (self.w * huber(n, self.cfg.huber_delta)).sum(-1)
+        e = e + self.cfg.reg_weight * ((q - self.rest) ** 2).sum(-1)
+        return r, jc.permute(0, 2, 1, 3).reshape(q.shape[0], 3, leap_hand.DOF), e
+
+    def normal_equations(self, q: Tensor, r: Tensor, jc: Tensor) -> tuple[Tensor, Tensor]:
+        """Gauss-Newton / IRLS system H (T, 16, 16), g (T, 16) of E at q (no smoothness).
+
+        With omega_v the IRLS weights: H = sum_v omega_v c_v^2 (S_v J)^T (S_v J), which is the
+        tip Gram matrix J^T J scaled blockwise by M = S^T diag(omega c^2) S (4 x 4 per frame);
+        g = -J^T S^T (omega c r)."""
+        n = torch.linalg.vector_norm(r, dim=-1)
+        delta = self.cfg.huber_delta
+        omega = self.w * torch.where(n <= delta, torch.ones_like(n), delta / n.clamp_min(1e-300))
+        st = self.sel[:, 1:]  # (10, 4): vectors from the four tips (the palm is fixed)
+        m = st.T @ (omega[..., None] * (self.c**2)[:, None] * st)  # (T, 4, 4)
+        m = m.repeat_interleave(4, dim=1).repeat_interleave(4, dim=2)
+        hess = (jc.transpose(1, 2) @ jc) * m
+        u = st.T @ ((omega * self.c)[..., None] * r)  # (T, 4, 3)
+        grad = -(jc * u.repeat_interleave(4, dim=1).transpose(1, 2)).sum(1)
+        hess = hess + self.cfg.reg_weight * torch.eye(leap_hand.DOF, dtype=q.dtype)
+        grad = grad + self.cfg.reg_weight * (q - self.rest)
+        return hess, grad
+
+
+def _smooth(q: Tensor, nb_sum: Tensor, nb_cnt: Tensor) -> Tensor:
+    # sum over neighbours n of |q - q_n|^2, expanded with the neighbours' sum and count;
+    # the constant sum |q_n|^2 is left out (it cancels when comparing steps of the same frame)
+    return nb_cnt * (q * q).sum(-1) - 2 * (q * nb_sum).sum(-1)
+
+
+def _neighbours(q: Tensor) -> tuple[Tensor, Tensor]:
+    nb_sum = torch.zeros_like(q)
+    nb_sum[1:] += q[:-1]
+    nb_sum[:-1] += q[1:]
+    cnt = torch.full((q.shape[0],), 2.0, dtype=q.dtype)
+    cnt[0] -= 1
+    cnt[-1] -= 1
+    return nb_sum, cnt
+
+
+def _lm(
+    prob: _Problem, q: Tensor, iters: int, coupled: bool, damping: float, limit: float
+) -> Tensor:
+    """Projected LM iterations; the linearisation of an accepted trial point is reused."""
+    mu = torch.full((q.shape[0],), damping, dtype=q.dtype)
+    eye = torch.eye(leap_hand.DOF, dtype=q.dtype)
+    coupled = coupled and q.shape[0] > 1 and prob.cfg.smooth_weight > 0
+    lam = prob.cfg.smooth_weight
+    r, a, e = prob.linearize(q)
+    for _ in range(iters):
+        hess, grad = prob.normal_equations(q, r, a)
+        e_cur = e
+        if coupled:
+            nb_sum, nb_cnt = _neighbours(q)
+            hess = hess + lam * nb_cnt[:, None, None] * eye
+            grad = grad + lam * (nb_cnt[:, None] * q - nb_sum)
+            e_cur = e + lam * _smooth(q, nb_sum, nb_cnt)
+        # active set: joints at a bound that the gradient pushes further out are frozen
+        frozen = ((q <= prob.lo + 1e-12) & (grad > 0)) | ((q >= prob.hi - 1e-12) & (grad < 0))
+        free = (~frozen).to(q.dtype)
+        hess = hess * free[:, :, None] * free[:, None, :] + eye * (1 - free)[:, :, None]
+        grad = grad * free
+        diag = torch.diagonal(hess, dim1=1, dim2=2)
+        chol, _ = torch.linalg.cholesky_ex(hess + torch.diag_embed(mu[:, None] * diag + 1e-12))
+        step = -torch.cholesky_solve(grad[..., None], chol)[..., 0]
+        q_try = torch.minimum(torch.maximum(q + step.clamp(-limit, limit), prob.lo), prob.hi)
+        r_try, a_try, e_try = prob.linearize(q_try)
+        e_try_total = e_try + lam * _smooth(q_try, nb_sum, nb_cnt) if coupled else e_try
+        better = e_try_total < e_cur
+        q = torch.where(better[:, None], q_try, q)
+        r = torch.where(better[:, None, None], r_try, r)
+        a = torch.where(better[:, None, None], a_try, a)
+        e = torch.where(better, e_try, e)
+        mu = torch.where(better, mu * 0.3, mu * 5.0).clamp(1e-9, 1e6)
+    return q
+
+
+@functools.cache
+def _finger_grid(n_side: int = 5, n_mcp: int = 7, n_pip: int = 6, n_dip: int = 4) -> np.ndarray:
+    """(K, 16) poses: each finger runs through the same grid of its own four joints' ranges.
+
+    The tip of finger f depends only on its joints, so one FK of these K poses gives K candidate
+    tips for every finger at once."""
+    lo, hi = leap_hand.LOWER, leap_hand.UPPER
+    axes = []
+    for n in (n_side, n_mcp, n_pip, n_dip):
+        axes.append(np.linspace(0.05, 0.95, n))  # fractions of each joint's range
+    frac = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 4)
+    q = np.zeros((frac.shape[0], leap_hand.DOF))
+    for f in range(4):
+        idx = np.arange(4 * f, 4 * f + 4)  # API order: side/MCP, forward/..., PIP, DIP
+        q[:, idx] = lo[idx] + frac * (hi[idx] - lo[idx])
+    return q
+
+
+@functools.cache
+def _grid_tips(dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+    grid = torch.as_tensor(_finger_grid(), dtype=dtype)
+    return grid, leap_hand.fingertips(grid)  # (K, 16), (K, 4, 3)
+
+
+def coarse_pass(prob: _Problem) -> Tensor:
+    """Global per-finger search: for every frame and finger, the grid pose whose palm -> tip
+    vector is closest to the human one. Returns (T, 16) starting poses."""
+    grid, tips = _grid_tips(prob.v_h.dtype)
+    target = prob.v_h[:, :4] / prob.c[:4, None] + prob.palm  # (T, 4, 3) tips wanted, robot m
+    # squared distances |a - b|^2 = |a|^2 - 2 a.b + |b|^2, as (T, 4, K)
+    d = (
+        (target * target).sum(-1)[..., None]
+        - 2 * torch.einsum("tfd,kfd->tfk", target, tips)
+        + (tips * tips).sum(-1).T[None]
+    )
+    best = d.argmin(dim=-1)  # (T, 4)
+    q = torch.empty(prob.v_h.shape[0], leap_hand.DOF, dtype=prob.v_h.dtype)
+    for f in range(4):
+        q[:, 4 * f : 4 * f + 4] = grid[best[:, f], 4 * f : 4 * f + 4]
+    return q
+
+
+def solve(
+    v_h: np.ndarray | Tensor,
+    cfg: EnergyConfig | None = None,
+    solver: SolverConfig | None = None,
+    q_init: np.ndarray | None = None,
+) -> SolveResult:
+    """Minimise the clip energy for human key vectors v_h (T, 10, 3) m (all frames finite).
+
+    q_init: optional (T, 16) start (e.g. the distilled network's output, or the previous
+    chunk's solution); otherwise each frame starts from its best seed pose.
+    """
+    cfg = cfg or EnergyConfig()
+    solver = solver or SolverConfig()
+    vh = torch.as_tensor(np.asarray(v_h), dtype=solver.dtype)
+    if vh.ndim != 3 or vh.shape[1:] != (10, 3):
+        raise SolverError(f"v_h must have shape (T, 10, 3), got {tuple(vh.shape)}")
+    if not torch.isfinite(vh).all():
+        raise SolverError("v_h contains NaN or inf; drop or fill invalid frames first")
+    t = vh.shape[0]
+    prob = _Problem(vh, cfg, solver.dtype)
+    with torch.no_grad():
+        if q_init is not None:
+            q0 = torch.as_tensor(np.asarray(q_init), dtype=solver.dtype)
+            if q0.shape != (t, leap_hand.DOF):
+                raise SolverError(f"q_init must have shape ({t}, 16), got {tuple(q0.shape)}")
+            q = torch.minimum(torch.maximum(q0, prob.lo), prob.hi)
+        else:
+            q = coarse_pass(prob)
+        q = _lm(prob, q, solver.independent_iters, False, solver.damping, solver.step_limit)
+        if cfg.smooth_weight > 0 and t > 1:
+            q = _lm(prob, q, solver.coupled_iters, True, solver.damping, solver.step_limit)
+        energy = frame_energy(q, vh, cfg, weights=prob.w)
+    return SolveResult(q=q.numpy().copy(), energy=energy.numpy().copy())

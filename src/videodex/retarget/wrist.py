@@ -1,0 +1,201 @@
+"""The arm half of the action prior: the wrist trajectory in the robot frame.
+
+M_robot^wrist = T_robot^world . M_world^C1 . M_C1^Ct . M_Ct^wrist  (paper, "Re-targeting Wrist
+Pose"), computed here from 2D keypoints, metric 3D hand keypoints, the camera track and the
+first camera's gravity:
+
+    M_Ct^wrist     PnP on the hand keypoints (videodex.geometry.pnp), per frame, failures flagged
+    M_C1^Ct        camera odometry (T_c1_ct), or identity for a static camera
+    M_world^C1     gravity (videodex.geometry.gravity) -> camera_in_world, world z up
+    T_robot^world  centring/fitting into the workspace (+ the paper's augmentation)
+
+then the per-frame wrist poses are resampled to 200 steps (RBF), low-passed (zero phase) and
+clipped to the workspace box (interpolation may overshoot it slightly).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from videodex.data.trajectory import N_STEPS
+from videodex.geometry.errors import DegenerateInputError, ShapeError
+from videodex.geometry.frames import camera_in_world_from_up
+from videodex.geometry.gravity import GravityEstimate
+from videodex.geometry.intrinsics import Intrinsics
+from videodex.geometry.pnp import PnpConfig, PnpResult, solve_pnp_sequence
+from videodex.geometry.se3 import make_pose
+from videodex.geometry.signal import lowpass_zero_phase, resample_rbf
+from videodex.geometry.so3 import angle_between
+from videodex.geometry.workspace import Augmentation, Workspace, world_to_robot
+
+# The paper's 16 PnP points: MANO's wrist + 3 joints per finger, tips left out (MediaPipe ids).
+PAPER_16 = (0, 1, 2, 3, 5, 6, 7, 9, 10, 11, 13, 14, 15, 17, 18, 19)
+ALL_21 = tuple(range(21))
+
+
+class WristRetargetError(DegenerateInputError):
+    """A clip whose wrist cannot be retargeted (too few good frames, bad shapes)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class WristConfig:
+    """pnp: PnP settings; keypoints: which of the 21 keypoints enter PnP (PAPER_16 or ALL_21);
+    workspace: the robot box; n_steps: output length; cutoff_hz: zero-phase low-pass cutoff on
+    the resampled trajectory (None: no filter); min_good_fraction: fewer good PnP frames ->
+    WristRetargetError; odometry_scale: factor on the camera track's translation (the paper
+    assumes 1.0); nominal_wrist: (3, 3) rotation the output rotation vectors are relative to."""
+
+    pnp: PnpConfig = dataclasses.field(default_factory=PnpConfig)
+    keypoints: tuple[int, ...] = ALL_21
+    workspace: Workspace = dataclasses.field(default_factory=Workspace)
+    n_steps: int = N_STEPS
+    cutoff_hz: float | None = 3.0
+    min_good_fraction: float = 0.5
+    odometry_scale: float = 1.0
+    nominal_wrist: tuple[tuple[float, ...], ...] = ((1.0, 0, 0), (0, 1.0, 0), (0, 0, 1.0))
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_good_fraction <= 1:
+            raise ValueError(f"min_good_fraction must lie in (0, 1], got {self.min_good_fraction}")
+        if self.n_steps < 2:
+            raise ValueError(f"n_steps must be >= 2, got {self.n_steps}")
+        if any(not 0 <= k < 21 for k in self.keypoints) or len(self.keypoints) < 4:
+            raise ValueError(f"keypoints must be >= 4 indices in 0..20, got {self.keypoints}")
+
+
+@dataclasses.dataclass
+class WristResult:
+    """wrist: (n_steps, 6) robot wrist actions (position m, rotation vector rad).
+    T_world_wrist: (T, 4, 4) per-frame wrist in the world W (NaN for failed frames).
+    per_frame: (T, 6) robot actions per frame before resampling (NaN for failed frames).
+    pnp: per-frame PnP result. diagnostics: summary numbers (see `retarget_wrist`)."""
+
+    wrist: np.ndarray
+    T_world_wrist: np.ndarray
+    per_frame: np.ndarray
+    pnp: PnpResult
+    diagnostics: dict[str, Any]
+
+
+def wrist_frame(keypoints: np.ndarray) -> np.ndarray:
+    """Pose (..., 4, 4) of the wrist frame in the keypoints' frame from 21 keypoints (..., 21, 3).
+
+    Origin at the wrist (0); x towards the middle-finger MCP (9); z the palm normal,
+    cross(index MCP (5) - wrist, pinky MCP (17) - wrist) made orthogonal to x; y = z x x.
+    """
+    k = np.asarray(keypoints, dtype=np.float64)
+    if k.shape[-2:] != (21, 3):
+        raise ShapeError(f"keypoints: expected (..., 21, 3), got {k.shape}")
+    o = k[..., 0, :]
+    x = k[..., 9, :] - o
+    x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    z = np.cross(k[..., 5, :] - o, k[..., 17, :] - o)
+    z = z - np.sum(z * x, axis=-1, keepdims=True) * x
+    nz = np.linalg.norm(z, axis=-1, keepdims=True)
+    if np.any(nz < 1e-9):
+        raise ShapeError("keypoints: degenerate palm (wrist, index and pinky MCP collinear)")
+    z = z / nz
+    y = np.cross(z, x)
+    return make_pose(np.stack([x, y, z], axis=-1), o)
+
+
+def keypoints_in_wrist_frame(keypoints: np.ndarray) -> np.ndarray:
+    """Keypoints (..., 21, 3) expressed in their own `wrist_frame` (metres)."""
+    k = np.asarray(keypoints, dtype=np.float64)
+    T = wrist_frame(k)
+    R, o = T[..., :3, :3], T[..., None, :3, 3]
+    return np.einsum("...ji,...nj->...ni", R, k - o)
+
+
+def retarget_wrist(
+    keypoints_2d: np.ndarray,
+    keypoints_3d: np.ndarray,
+    intrinsics: Intrinsics,
+    gravity: GravityEstimate,
+    times: np.ndarray,
+    T_c1_ct: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+    config: WristConfig = WristConfig(),
+    augmentation: Augmentation | None = None,
+) -> WristResult:
+    """Retarget one clip's wrist to the robot: (n_steps, 6) plus per-stage diagnostics.
+
+    keypoints_2d: (T, 21, 2) px detections; keypoints_3d: (21, 3) or (T, 21, 3) metric hand
+    keypoints in any hand-attached frame (e.g. MediaPipe world landmarks, MANO joints);
+    intrinsics of the frames; gravity of the first frame; times: (T,) s; T_c1_ct: (T, 4, 4)
+    camera track relative to the first frame (None: static camera); valid: (T, 21) bool.
+
+    diagnostics: pnp_error_px (median), pnp_inliers (median), good_fraction, failed_frames
+    (indices), gravity_pitch/roll_deg and gravity_tilt_deg, camera_path (length of the camera
+    track, odometry units), workspace_scale.
+    """
+    kp2 = np.asarray(keypoints_2d, dtype=np.float64)
+    if kp2.ndim != 3 or kp2.shape[1:] != (21, 2):
+        raise ShapeError(f"keypoints_2d: expected (T, 21, 2), got {kp2.shape}")
+    n = len(kp2)
+    times = np.asarray(times, dtype=np.float64)
+    if times.shape != (n,):
+        raise ShapeError(f"times: expected ({n},), got {times.shape}")
+    kp3 = np.asarray(keypoints_3d, dtype=np.float64)
+    obj = keypoints_in_wrist_frame(kp3)
+    if obj.ndim == 2:
+        obj = np.broadcast_to(obj, (n, 21, 3))
+    if obj.shape != (n, 21, 3):
+        raise ShapeError(f"keypoints_3d: expected (21, 3) or ({n}, 21, 3), got {kp3.shape}")
+    sel = list(config.keypoints)
+    v = None if valid is None else np.asarray(valid, dtype=bool)[:, sel]
+    pnp = solve_pnp_sequence(obj[:, sel], kp2[:, sel], intrinsics, config.pnp, valid=v)
+    good = pnp.ok.copy()
+    if T_c1_ct is None:
+        T_c1_ct = np.broadcast_to(np.eye(4), (n, 4, 4))
+    T_c1_ct = np.array(T_c1_ct, dtype=np.float64)
+    if T_c1_ct.shape != (n, 4, 4):
+        raise ShapeError(f"T_c1_ct: expected ({n}, 4, 4), got {T_c1_ct.shape}")
+    T_c1_ct[:, :3, 3] *= config.odometry_scale
+    good &= np.all(np.isfinite(T_c1_ct.reshape(n, -1)), axis=1)  # tracking lost -> failed
+    if good.mean() < config.min_good_fraction or good.sum() < 2:
+        raise WristRetargetError(
+            f"only {int(good.sum())} of {n} frames have a wrist pose "
+            f"(PnP failures: {int((~pnp.ok).sum())}); need {config.min_good_fraction:.0%}"
+        )
+    T_w_c1 = make_pose(camera_in_world_from_up(gravity.up_camera), np.zeros(3))
+    T_w_wrist = np.full((n, 4, 4), np.nan)
+    T_w_wrist[good] = T_w_c1 @ T_c1_ct[good] @ pnp.T_cam_obj[good]
+    nominal = np.asarray(config.nominal_wrist, dtype=np.float64)
+    per_frame = world_to_robot(T_w_wrist, config.workspace, augmentation, nominal)
+    wrist = resample_rbf(per_frame, config.n_steps, times=times)
+    duration = times[good][-1] - times[good][0]
+    fs = (config.n_steps - 1) / duration
+    if config.cutoff_hz is not None and config.cutoff_hz < fs / 2:
+        wrist = lowpass_zero_phase(wrist, fs, config.cutoff_hz)
+    # interpolation and filtering may overshoot the box a little: keep the robot inside it
+    box_scale = 1.0 if augmentation is None else augmentation.scale
+    half = np.asarray(config.workspace.size) * box_scale / 2
+    centre = np.asarray(config.workspace.centre)
+    wrist[:, :3] = np.clip(wrist[:, :3], centre - half, centre + half)
+    fitted = per_frame[good, :3]
+    extent = fitted.max(0) - fitted.min(0)
+    raw = T_w_wrist[good, :3, 3]
+    raw_extent = raw.max(0) - raw.min(0)
+    scale = float(np.max(extent) / np.max(raw_extent)) if np.max(raw_extent) > 0 else 1.0
+    cam_path = float(np.sum(np.linalg.norm(np.diff(T_c1_ct[:, :3, 3], axis=0), axis=1)))
+    diagnostics = {
+        "n_frames": n,
+        "good_fraction": float(good.mean()),
+        "failed_frames": np.flatnonzero(~good).tolist(),
+        "pnp_error_px": float(np.nanmedian(pnp.error_px[good])),
+        "pnp_inliers": float(np.median(pnp.n_inliers[good])),
+        "gravity_method": gravity.method.value,
+        "gravity_pitch_deg": float(np.degrees(gravity.pitch)),
+        "gravity_roll_deg": float(np.degrees(gravity.roll)),
+        "gravity_tilt_deg": gravity.tilt_deg,
+        "camera_path": cam_path,
+        "camera_rotation_deg": float(
+            np.degrees(angle_between(T_c1_ct[0, :3, :3], T_c1_ct[-1, :3, :3]))
+        ),
+        "workspace_scale": scale,
+    }
+    return WristResult(wrist, T_w_wrist, per_frame, pnp, diagnostics)

@@ -1,0 +1,154 @@
+"""TrajectoryStore: append, lazy read, atomicity, resume, schema checks; NormStats."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from videodex.data.stats import compute_stats, merge_stats
+from videodex.data.store import DatasetError, TrajectoryStore
+from videodex.data.torch_dataset import TrajectoryDataset
+from videodex.data.trajectory import Embodiment, Source, Task, Trajectory, TrajectoryError
+
+
+def make_traj(seed: int, embodiment=Embodiment.LEAP, n_steps=200, image_shape=(16, 20, 3)):
+    rng = np.random.default_rng(seed)
+    h = embodiment.hand_dim
+    hand = rng.uniform(0, 1, (n_steps, h))
+    return Trajectory(
+        wrist=rng.normal(size=(n_steps, 6)),
+        hand=hand,
+        image=rng.integers(0, 256, image_shape, dtype=np.uint8),
+        task=Task.PICK,
+        embodiment=embodiment,
+        source=Source.ROBOT,
+        provenance={"seed": seed, "object_id": f"obj{seed % 3}"},
+    )
+
+
+def test_append_read_roundtrip(tmp_path):
+    trajs = [make_traj(i) for i in range(5)]
+    with TrajectoryStore(tmp_path / "ds", create=True, flush_every=2) as store:
+        ids = [store.append(t, f"ep{i}") for i, t in enumerate(trajs)]
+    store = TrajectoryStore(tmp_path / "ds")
+    assert len(store) == 5 and store.episode_ids == ids
+    for i, t in enumerate(trajs):
+        r = store.read(i)
+        np.testing.assert_array_equal(r.wrist, t.wrist)
+        np.testing.assert_array_equal(r.hand, t.hand)
+        np.testing.assert_array_equal(r.image, t.image)
+        np.testing.assert_array_equal(r.initial_state, t.initial_state)
+        assert r.provenance["seed"] == i and r.provenance["episode_id"] == f"ep{i}"
+        assert r.task is Task.PICK and r.source is Source.ROBOT
+    # 5 episodes flushed every 2 -> 3 shards
+    assert len(list((tmp_path / "ds" / "shards").iterdir())) == 3
+
+
+def test_duplicate_and_schema_mismatch_refused(tmp_path):
+    with TrajectoryStore(tmp_path / "ds", create=True) as store:
+        store.append(make_traj(0), "a")
+        with pytest.raises(DatasetError, match="already stored"):
+            store.append(make_traj(1), "a")
+        with pytest.raises(DatasetError, match="gripper"):
+            store.append(make_traj(2, embodiment=Embodiment.GRIPPER), "b")
+        with pytest.raises(DatasetError, match="image"):
+            store.append(make_traj(3, image_shape=(8, 8, 3)), "c")
+
+
+def test_killed_writer_loses_only_unflushed_and_orphans_are_removed(tmp_path):
+    root = tmp_path / "ds"
+    store = TrajectoryStore(root, create=True, flush_every=100)
+    store.append(make_traj(0), "a")
+    store.flush()
+    store.append(make_traj(1), "b")  # buffered, never flushed: the writer "dies" here
+    del store
+    # Simulate a writer that died between writing a shard and publishing it in the index.
+    orphan = root / "shards" / "000007"
+    orphan.mkdir()
+    (orphan / "wrist.npy").write_bytes(b"garbage")
+    (root / "shards" / ".tmp-000008-dead").mkdir()
+    reader = TrajectoryStore(root)
+    assert reader.episode_ids == ["a"]
+    writer = TrajectoryStore(root, create=True)  # a resuming writer cleans up
+    assert not orphan.exists() and not (root / "shards" / ".tmp-000008-dead").exists()
+    assert writer.has("a") and not writer.has("b")
+    writer.append(make_traj(1), "b")
+    writer.flush()
+    assert TrajectoryStore(root).episode_ids == ["a", "b"]
+
+
+def test_context_manager_flushes_completed_episodes_on_error(tmp_path):
+    with pytest.raises(RuntimeError), TrajectoryStore(tmp_path / "ds", create=True) as store:
+        store.append(make_traj(0), "a")
+        raise RuntimeError("job killed")
+    assert TrajectoryStore(tmp_path / "ds").episode_ids == ["a"]
+
+
+def test_missing_and_damaged_dataset_errors(tmp_path):
+    with pytest.raises(DatasetError, match="not a videodex dataset"):
+        TrajectoryStore(tmp_path / "nope")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "dataset.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="malformed"):
+        TrajectoryStore(tmp_path / "bad")
+
+
+def test_trajectory_validation_names_the_problem():
+    t = make_traj(0)
+    with pytest.raises(TrajectoryError, match="hand must be"):
+        Trajectory(t.wrist, t.hand[:, :3], t.image, Task.PICK, Embodiment.LEAP, Source.ROBOT)
+    bad = t.wrist.copy()
+    bad[5, 2] = np.nan
+    with pytest.raises(TrajectoryError, match="NaN"):
+        Trajectory(bad, t.hand, t.image, Task.PICK, Embodiment.LEAP, Source.ROBOT)
+    with pytest.raises(TrajectoryError, match="gripper opening"):
+        Trajectory(
+            t.wrist, np.full((200, 1), 2.0), t.image, Task.PICK, Embodiment.GRIPPER, Source.ROBOT
+        )
+
+
+def test_stats_cached_and_invalidated(tmp_path):
+    with TrajectoryStore(tmp_path / "ds", create=True) as store:
+        for i in range(3):
+            store.append(make_traj(i), f"e{i}")
+    store = TrajectoryStore(tmp_path / "ds")
+    s = store.stats()
+    acts = np.stack([store.read(i).actions for i in range(3)])
+    states = np.stack([store.read(i).initial_state for i in range(3)])
+    ref = np.concatenate([acts.reshape(-1, 22), states]).astype(np.float64)
+    np.testing.assert_allclose(s.mean, ref.mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(s.std, ref.std(0), rtol=1e-5)
+    with TrajectoryStore(tmp_path / "ds", create=True) as w:
+        w.append(make_traj(9), "e9")
+    assert TrajectoryStore(tmp_path / "ds").stats().count == s.count + 201
+
+
+def test_merge_stats_is_exact():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(2, 3, (4, 50, 7)), rng.normal(-1, 0.5, (9, 50, 7))
+    b[..., 3] = 1.0  # a constant dimension
+    a[..., 3] = 1.0
+    merged = merge_stats([compute_stats(a), compute_stats(b)])
+    full = compute_stats(np.concatenate([a, b]))
+    np.testing.assert_allclose(merged.mean, full.mean, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(merged.std, full.std, rtol=1e-4, atol=1e-5)
+    assert merged.scale[3] == 1.0  # constant dims pass through unscaled
+    x = rng.normal(size=(5, 7)).astype(np.float32)
+    np.testing.assert_allclose(full.denormalize(full.normalize(x)), x, rtol=1e-5, atol=1e-5)
+
+
+def test_torch_dataset_items_are_normalised(tmp_path):
+    with TrajectoryStore(tmp_path / "ds", create=True) as store:
+        for i in range(4):
+            store.append(make_traj(i), f"e{i}")
+    ds = TrajectoryDataset(TrajectoryStore(tmp_path / "ds"))
+    item = ds[2]
+    assert item["image"].shape == (3, 16, 20) and item["actions"].shape == (200, 22)
+    raw = TrajectoryStore(tmp_path / "ds").read(2)
+    np.testing.assert_allclose(
+        ds.stats.denormalize(item["actions"].numpy()), raw.actions, rtol=1e-5, atol=1e-5
+    )
+    all_t = ds.tensors()
+    assert all_t["actions"].shape == (4, 200, 22)
+    # over all steps + states the normalised actions have mean ~0
+    assert abs(float(all_t["actions"].mean())) < 0.1

@@ -1,0 +1,142 @@
+"""Training end to end on toy data: learns, resumes exactly, guards NaN, refuses bad setups."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from videodex.data import toy
+from videodex.data.trajectory import Embodiment, Source
+from videodex.policy import checkpoint
+from videodex.policy.config import Architecture, ConfigError, Method, PolicyConfig, TrainConfig
+from videodex.policy.predictor import PolicyPredictor
+from videodex.policy.train import TrainingDivergedError, train
+
+PCFG = PolicyConfig(encoder="tiny", n_basis=30, hidden=64, image_size=48)
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("toy")
+    toy.generate(str(root / "human"), 24, source=Source.HUMAN, size=48)
+    toy.generate(str(root / "robot"), 12, source=Source.ROBOT, size=48)
+    return root / "human", root / "robot"
+
+
+def _tcfg(**kw):
+    base = dict(
+        method=Method.VIDEODEX,
+        pretrain_steps=6,
+        finetune_steps=6,
+        batch_size=8,
+        ckpt_every=4,
+        log_every=2,
+        device="cpu",
+        aug_views=1,
+    )
+    return TrainConfig(**{**base, **kw})
+
+
+@pytest.mark.parametrize("freeze", [True, False])
+def test_resume_is_exact(tmp_path, datasets, freeze):
+    human, robot = datasets
+    cfg = _tcfg(freeze_encoder=freeze)
+    full = train(cfg, PCFG, tmp_path / "a", pretrain=human, finetune=robot, progress=False)
+    part = train(
+        cfg, PCFG, tmp_path / "b", pretrain=human, finetune=robot, stop_after=5, progress=False
+    )
+    assert part.checkpoint.name == "last.pt" and not (tmp_path / "b" / "policy.pt").exists()
+    resumed = train(cfg, PCFG, tmp_path / "b", pretrain=human, finetune=robot, progress=False)
+    assert resumed.resumed_from == 5
+    a = checkpoint.load(full.checkpoint)["model"]
+    b = checkpoint.load(resumed.checkpoint)["model"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+
+    def losses(run):  # every column but the wall-clock seconds
+        return [
+            r.rsplit(",", 1)[0] for r in (tmp_path / run / "metrics.csv").read_text().splitlines()
+        ]
+
+    rows = losses("b")
+    assert rows == losses("a")
+    assert len(rows) == 1 + 6  # header + a row every 2 steps over 12 steps
+    assert (tmp_path / "a" / "report.md").exists() and (tmp_path / "a" / "loss.png").exists()
+
+
+def test_training_reduces_loss_and_predictor_roundtrips(tmp_path, datasets):
+    _, robot = datasets
+    cfg = _tcfg(method=Method.BC_NDP, pretrain_steps=0, finetune_steps=60, augment=False)
+    res = train(cfg, PCFG, tmp_path / "r", finetune=robot, progress=False)
+    import csv
+
+    losses = [float(r["loss"]) for r in csv.DictReader(open(tmp_path / "r" / "metrics.csv"))]
+    assert losses[-1] < 0.6 * losses[0]
+    blob = checkpoint.load(res.checkpoint)
+    assert blob["policy_config"] == PCFG and blob["train_config"] == cfg
+    assert blob["encoder_identity"]["name"] == "tiny"
+    pred = PolicyPredictor.load(res.checkpoint, "cpu")
+    t, _ = toy.make_episode(
+        1, source=Source.ROBOT, split="train", embodiment=Embodiment.LEAP, size=48
+    )
+    out = pred.predict(t.image, t.initial_state)
+    assert out.shape == (200, 22)
+    np.testing.assert_allclose(out[0], t.initial_state, atol=1e-4)  # NDP starts where the robot is
+
+
+def test_bad_setups_are_refused(tmp_path, datasets):
+    human, robot = datasets
+    with pytest.raises(ConfigError, match="--pretrain"):
+        train(_tcfg(), PCFG, tmp_path / "x", finetune=robot, progress=False)
+    with pytest.raises(ConfigError, match="drop --pretrain"):
+        train(_tcfg(method=Method.BC_NDP), PCFG, tmp_path / "x", pretrain=human, finetune=robot)
+    with pytest.raises(ConfigError, match="architecture"):
+        train(_tcfg(method=Method.BC_OPEN, pretrain_steps=0), PCFG, tmp_path / "x", finetune=robot)
+    gripper = tmp_path / "g"
+    toy.generate(str(gripper), 4, source=Source.ROBOT, embodiment=Embodiment.GRIPPER, size=48)
+    with pytest.raises(ConfigError, match="hand_dim"):
+        train(_tcfg(method=Method.BC_NDP, pretrain_steps=0), PCFG, tmp_path / "x", finetune=gripper)
+    # a finished run folder with another config is not silently overwritten
+    train(
+        _tcfg(method=Method.BC_NDP, pretrain_steps=0, finetune_steps=2),
+        PCFG,
+        tmp_path / "y",
+        finetune=robot,
+        progress=False,
+    )
+    with pytest.raises(ConfigError, match="another config"):
+        train(
+            _tcfg(method=Method.BC_NDP, pretrain_steps=0, finetune_steps=3),
+            PCFG,
+            tmp_path / "y",
+            finetune=robot,
+            progress=False,
+        )
+
+
+def test_nan_loss_raises_clear_error(tmp_path, datasets):
+    _, robot = datasets
+    cfg = _tcfg(method=Method.BC_NDP, pretrain_steps=0, finetune_steps=3, lr=0.9)
+    bad = PolicyConfig(
+        encoder="tiny", n_basis=30, hidden=64, image_size=48, ndp_weight_scale=float("inf")
+    )
+    with pytest.raises(TrainingDivergedError, match="loss is nan"):
+        train(cfg, bad, tmp_path / "n", finetune=robot, progress=False)
+
+
+@pytest.mark.parametrize("method", [Method.BC_OPEN, Method.BC_RNN])
+def test_baselines_train(tmp_path, datasets, method):
+    _, robot = datasets
+    arch = {Method.BC_OPEN: Architecture.OPEN, Method.BC_RNN: Architecture.RNN}[method]
+    pcfg = PolicyConfig(architecture=arch, encoder="tiny", hidden=64, rnn_hidden=32, image_size=48)
+    res = train(
+        _tcfg(method=method, pretrain_steps=0, finetune_steps=4),
+        pcfg,
+        tmp_path / "m",
+        finetune=robot,
+        progress=False,
+    )
+    assert PolicyPredictor.load(res.checkpoint, "cpu").predict_batch(
+        np.zeros((2, 48, 48, 3), np.uint8), np.zeros((2, 22), np.float32)
+    ).shape == (2, 200, 22)

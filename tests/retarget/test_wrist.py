@@ -1,0 +1,144 @@
+import numpy as np
+import pytest
+
+from videodex.geometry import se3, so3
+from videodex.geometry.frames import camera_in_world_from_up
+from videodex.geometry.gravity import GravityMethod, estimate_gravity
+from videodex.geometry.intrinsics import gopro_default
+from videodex.geometry.signal import resample_rbf
+from videodex.geometry.workspace import Workspace, sample_augmentation, world_to_robot
+from videodex.retarget.wrist import (
+    PAPER_16,
+    WristConfig,
+    WristRetargetError,
+    keypoints_in_wrist_frame,
+    retarget_wrist,
+    wrist_frame,
+)
+from videodex.retarget.wrist_synthetic import make_clip
+
+CAM = gopro_default(1280, 720)
+
+
+def true_gravity(clip):
+    from videodex.geometry.gravity import _from_up
+
+    return _from_up(clip.up_camera1, GravityMethod.SURFACE)
+
+
+def truth_in_robot(clip, config, augmentation=None):
+    """Ground truth through the same world convention: level the first camera with the true
+    up vector (yaw as camera_in_world chooses), wrist frame defined by the keypoints."""
+    T_w_c1 = se3.make_pose(camera_in_world_from_up(clip.up_camera1), np.zeros(3))
+    T_w_wrist = T_w_c1 @ se3.pose_inverse(clip.T_world_cam[0]) @ clip.T_world_wrist
+    T_w_wrist = T_w_wrist @ wrist_frame(clip.hand)
+    per_frame = world_to_robot(T_w_wrist, config.workspace, augmentation)
+    return resample_rbf(per_frame, config.n_steps, times=clip.times)
+
+
+def test_wrist_frame_is_attached_to_the_hand():
+    rng = np.random.default_rng(0)
+    clip = make_clip(rng, CAM, n_frames=3)
+    T = se3.make_pose(so3.random_rotation(rng), rng.normal(size=3))
+    moved = se3.transform_points(T, clip.hand)
+    assert np.allclose(keypoints_in_wrist_frame(moved), keypoints_in_wrist_frame(clip.hand))
+    assert np.allclose(wrist_frame(moved), T @ wrist_frame(clip.hand))
+    F = wrist_frame(clip.hand)
+    assert np.allclose(F[:3, :3] @ F[:3, :3].T, np.eye(3)) and np.isclose(
+        np.linalg.det(F[:3, :3]), 1
+    )
+
+
+@pytest.mark.parametrize("keypoints", [None, PAPER_16])
+def test_composed_trajectory_matches_truth(keypoints):
+    rng = np.random.default_rng(3)
+    clip = make_clip(rng, CAM, n_frames=90, noise_px=2.0, outlier_fraction=0.2)
+    config = (
+        WristConfig(cutoff_hz=None)
+        if keypoints is None
+        else WristConfig(keypoints=keypoints, cutoff_hz=None)
+    )
+    # 3D keypoints given in some other hand-attached frame (as a detector would)
+    T = se3.make_pose(so3.random_rotation(rng), rng.normal(size=3))
+    res = retarget_wrist(
+        clip.keypoints_2d, se3.transform_points(T, clip.hand), CAM, true_gravity(clip),
+        clip.times, T_c1_ct=clip.T_c1_ct, config=config,
+    )  # fmt: skip
+    truth = truth_in_robot(clip, config)
+    assert res.wrist.shape == (200, 6) and np.all(np.isfinite(res.wrist))
+    pos_err = np.linalg.norm(res.wrist[:, :3] - truth[:, :3], axis=1)
+    rot_err = np.degrees(
+        so3.angle_between(so3.exp_so3(res.wrist[:, 3:]), so3.exp_so3(truth[:, 3:]))
+    )
+    # 16 points without the fingertips constrain the rotation less than 21
+    assert np.mean(pos_err) < 0.01 and np.mean(rot_err) < (2.0 if keypoints is None else 3.0)
+    d = res.diagnostics
+    assert d["good_fraction"] > 0.95 and 1.0 < d["pnp_error_px"] < 4.0
+    assert d["camera_path"] > 0.0 and d["gravity_method"] == "surface"
+    # the orientation is continuous
+    assert np.max(np.linalg.norm(np.diff(res.wrist[:, 3:], axis=0), axis=1)) < 0.2
+
+
+def test_positions_fit_the_workspace_and_filter_smooths():
+    rng = np.random.default_rng(4)
+    clip = make_clip(rng, CAM, n_frames=60, noise_px=3.0, outlier_fraction=0.1)
+    ws = Workspace(centre=(0.3, 0.0, 0.2), size=(0.05, 0.05, 0.05))
+    raw = retarget_wrist(clip.keypoints_2d, clip.hand, CAM, true_gravity(clip), clip.times,
+                         clip.T_c1_ct, config=WristConfig(workspace=ws, cutoff_hz=None))  # fmt: skip
+    smooth = retarget_wrist(clip.keypoints_2d, clip.hand, CAM, true_gravity(clip), clip.times,
+                            clip.T_c1_ct, config=WristConfig(workspace=ws, cutoff_hz=2.0))  # fmt: skip
+    p = raw.wrist[:, :3]
+    assert np.all(p >= np.array(ws.low) - 1e-6) and np.all(p <= np.array(ws.high) + 1e-6)
+
+    def rough(x):
+        return np.abs(np.diff(x, 2, axis=0)).mean()
+
+    assert rough(smooth.wrist) < 0.5 * rough(raw.wrist)
+    assert raw.diagnostics["workspace_scale"] < 1.0
+
+
+def test_gravity_error_tilts_the_trajectory_and_augmentation_changes_it():
+    rng = np.random.default_rng(5)
+    clip = make_clip(rng, CAM, n_frames=40, noise_px=1.0, outlier_fraction=0.0)
+    config = WristConfig(cutoff_hz=None)
+    good = retarget_wrist(
+        clip.keypoints_2d,
+        clip.hand,
+        CAM,
+        true_gravity(clip),
+        clip.times,
+        clip.T_c1_ct,
+        config=config,
+    )
+    fixed = retarget_wrist(
+        clip.keypoints_2d,
+        clip.hand,
+        CAM,
+        estimate_gravity("fixed"),
+        clip.times,
+        clip.T_c1_ct,
+        config=config,
+    )
+    truth = truth_in_robot(clip, config)
+
+    def err(r):
+        rot = so3.angle_between(so3.exp_so3(r.wrist[:, 3:]), so3.exp_so3(truth[:, 3:]))
+        return np.degrees(rot).mean()
+
+    assert err(good) < 1.0 < err(fixed)  # a 35 deg tilted camera with 'fixed' gravity is off
+    aug = retarget_wrist(clip.keypoints_2d, clip.hand, CAM, true_gravity(clip), clip.times, clip.T_c1_ct,
+                         config=config, augmentation=sample_augmentation(np.random.default_rng(0)))  # fmt: skip
+    assert not np.allclose(aug.wrist, good.wrist, atol=1e-3)
+
+
+def test_too_many_failed_frames_raise_and_tracking_loss_counts():
+    rng = np.random.default_rng(6)
+    clip = make_clip(rng, CAM, n_frames=20, noise_px=1.0, outlier_fraction=0.0)
+    kp = clip.keypoints_2d.copy()
+    kp[:15] = np.nan
+    with pytest.raises(WristRetargetError, match="only 5 of 20"):
+        retarget_wrist(kp, clip.hand, CAM, true_gravity(clip), clip.times, clip.T_c1_ct)
+    track = clip.T_c1_ct.copy()
+    track[5:8] = np.nan  # odometry lost the camera for three frames
+    res = retarget_wrist(clip.keypoints_2d, clip.hand, CAM, true_gravity(clip), clip.times, track)
+    assert res.diagnostics["failed_frames"] == [5, 6, 7] and np.isfinite(res.wrist).all()
