@@ -14,10 +14,13 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_show_locals=False,
 )
-data_app = typer.Typer(help="Trajectory datasets: inspect, generate toy data, LeRobot export/import.",
-                       no_args_is_help=True)
-sim_app = typer.Typer(help="[coming: issue 5] MuJoCo world: collect demos, evaluate policies.",
-                      no_args_is_help=True)
+data_app = typer.Typer(
+    help="Trajectory datasets: inspect, generate toy data, LeRobot export/import.",
+    no_args_is_help=True,
+)
+sim_app = typer.Typer(
+    help="[coming: issue 5] MuJoCo world: collect demos, evaluate policies.", no_args_is_help=True
+)
 app.add_typer(data_app, name="data")
 app.add_typer(sim_app, name="sim")
 
@@ -29,8 +32,10 @@ def _fail(msg: str) -> None:
 
 @app.callback()
 def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False) -> None:
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
 
 
 # ------------------------------------------------------------------------------------ data
@@ -45,11 +50,18 @@ def data_info(dataset: Path) -> None:
         _fail(str(e))
     from collections import Counter
 
-    print(json.dumps({
-        "path": str(dataset), "episodes": len(store),
-        "schema": store.info.to_dict() if store.info else None,
-        "tasks": Counter(store.column("task")), "sources": Counter(store.column("source")),
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "path": str(dataset),
+                "episodes": len(store),
+                "schema": store.info.to_dict() if store.info else None,
+                "tasks": Counter(store.column("task")),
+                "sources": Counter(store.column("source")),
+            },
+            indent=2,
+        )
+    )
 
 
 @data_app.command("toy")
@@ -65,55 +77,88 @@ def data_toy(
     from videodex.data import toy
     from videodex.data.trajectory import Embodiment, Source
 
-    store = toy.generate(str(out), n, source=Source(source), split=split,
-                         embodiment=Embodiment(embodiment), seed=seed, progress=True)
+    store = toy.generate(
+        str(out),
+        n,
+        source=Source(source),
+        split=split,
+        embodiment=Embodiment(embodiment),
+        seed=seed,
+        progress=True,
+    )
     print(f"{out}: {len(store)} episodes")
 
 
 @data_app.command("export-lerobot")
-def data_export_lerobot(dataset: Path, out_dir: Path, fps: int = 20,
-                        overwrite: bool = False) -> None:
+def data_export_lerobot(
+    dataset: Path, out_dir: Path, fps: int = 20, overwrite: bool = False
+) -> None:
     """Write a dataset as a LeRobotDataset v3.0 folder."""
-    from videodex.data.lerobot import export_lerobot
-    from videodex.data.store import TrajectoryStore
+    from videodex.data.lerobot import LeRobotError, export_lerobot
+    from videodex.data.store import DatasetError, TrajectoryStore
 
-    summary = export_lerobot(iter(TrajectoryStore(dataset)), out_dir, fps=fps, overwrite=overwrite)
-    print(summary)
+    try:
+        summary = export_lerobot(
+            iter(TrajectoryStore(dataset)), out_dir, fps=fps, overwrite=overwrite
+        )
+    except (LeRobotError, DatasetError) as e:
+        _fail(str(e))
+    print(
+        f"{out_dir}: {summary.n_episodes} episodes, {summary.n_frames} frames, "
+        f"video {summary.video_codec}/{summary.video_pix_fmt}"
+    )
 
 
 @data_app.command("import-lerobot")
-def data_import_lerobot(in_dir: Path, dataset: Path,
-                        embodiment: Annotated[str | None, typer.Option()] = None,
-                        task: Annotated[str | None, typer.Option()] = None) -> None:
+def data_import_lerobot(
+    in_dir: Path,
+    dataset: Path,
+    embodiment: Annotated[str | None, typer.Option()] = None,
+    task: Annotated[str | None, typer.Option()] = None,
+) -> None:
     """Append the episodes of a LeRobotDataset v3.0 folder to a dataset."""
-    from videodex.data.lerobot import import_lerobot
-    from videodex.data.store import TrajectoryStore
+    from videodex.data.lerobot import LeRobotError, iter_lerobot
+    from videodex.data.store import DatasetError, TrajectoryStore
     from videodex.data.trajectory import Embodiment, Task
 
-    trajs = import_lerobot(in_dir, embodiment=Embodiment(embodiment) if embodiment else None,
-                           task=Task(task) if task else None)
-    n = 0
-    with TrajectoryStore(dataset, create=True) as store:
-        for t in trajs:
-            eid = t.provenance.get("episode_id") or f"lerobot-{in_dir.name}-{n}"
-            if not store.has(eid):
+    added = skipped = 0
+    try:
+        trajs = iter_lerobot(
+            in_dir,
+            embodiment=Embodiment(embodiment) if embodiment else None,
+            task=Task(task) if task else None,
+        )
+        with TrajectoryStore(dataset, create=True) as store:
+            for i, t in enumerate(trajs):
+                eid = t.provenance.get("episode_id") or f"lerobot-{in_dir.name}-{i:06d}"
+                if store.has(eid):
+                    skipped += 1  # imported before: re-running an import is a no-op
+                    continue
                 store.append(t, eid)
-                n += 1
-    print(f"{dataset}: imported {n} episodes from {in_dir}")
+                added += 1
+    except (LeRobotError, DatasetError) as e:
+        _fail(str(e))
+    print(f"{dataset}: imported {added} episodes from {in_dir} ({skipped} already there)")
 
 
 # ----------------------------------------------------------------------------------- train
 @app.command()
 def train(
     out: Annotated[Path, typer.Option(help="run folder (resumes when it holds a checkpoint)")],
-    method: Annotated[str, typer.Option(help="videodex | bc-ndp | bc-open | bc-rnn | "
-                                        "videodex-bc-open | videodex-single")] = "videodex",
+    method: Annotated[
+        str,
+        typer.Option(
+            help="videodex | bc-ndp | bc-open | bc-rnn | videodex-bc-open | videodex-single"
+        ),
+    ] = "videodex",
     pretrain: Annotated[Path | None, typer.Option(help="human-clip dataset")] = None,
     finetune: Annotated[Path | None, typer.Option(help="robot-demo dataset")] = None,
     pretrain_steps: int = 2000,
     finetune_steps: int = 2000,
     encoder: str = "resnet18",
-    encoder_weights: Annotated[Path | None, typer.Option(help="local R3M/ImageNet/MAE file")] = None,
+    encoder_weights: Annotated[
+        Path | None, typer.Option(help="local R3M/ImageNet/MAE file")
+    ] = None,
     image_size: int = 96,
     freeze_encoder: Annotated[bool, typer.Option("--freeze-encoder/--train-encoder")] = True,
     batch_size: int = 32,
@@ -121,7 +166,9 @@ def train(
     seed: int = 0,
     device: str = "auto",
     bf16: bool = False,
-    smoke: Annotated[bool, typer.Option(help="2 x 3 steps, tiny encoder: the real path, fast")] = False,
+    smoke: Annotated[
+        bool, typer.Option(help="2 x 3 steps, tiny encoder: the real path, fast")
+    ] = False,
 ) -> None:
     """Pretrain on human clips and/or fine-tune on robot demos; writes policy.pt + report."""
     from videodex.data.store import TrajectoryStore
@@ -134,26 +181,56 @@ def train(
         if ds is None:
             _fail("give --pretrain and/or --finetune")
         if smoke:
-            pretrain_steps, finetune_steps, encoder = min(pretrain_steps, 3), min(finetune_steps, 3), "tiny"
-        pcfg = PolicyConfig(architecture=METHODS[m].architecture, hand_dim=ds.info.embodiment.hand_dim,
-                            encoder=encoder, encoder_weights=str(encoder_weights) if encoder_weights else None,
-                            image_size=image_size)
-        tcfg = TrainConfig(method=m, pretrain_steps=pretrain_steps, finetune_steps=finetune_steps,
-                           batch_size=batch_size, lr=lr, seed=seed, freeze_encoder=freeze_encoder,
-                           bf16=bf16, device=device, smoke=smoke, aug_views=1 if smoke else 4)
+            pretrain_steps, finetune_steps, encoder = (
+                min(pretrain_steps, 3),
+                min(finetune_steps, 3),
+                "tiny",
+            )
+        pcfg = PolicyConfig(
+            architecture=METHODS[m].architecture,
+            hand_dim=ds.info.embodiment.hand_dim,
+            encoder=encoder,
+            encoder_weights=str(encoder_weights) if encoder_weights else None,
+            image_size=image_size,
+        )
+        tcfg = TrainConfig(
+            method=m,
+            pretrain_steps=pretrain_steps,
+            finetune_steps=finetune_steps,
+            batch_size=batch_size,
+            lr=lr,
+            seed=seed,
+            freeze_encoder=freeze_encoder,
+            bf16=bf16,
+            device=device,
+            smoke=smoke,
+            aug_views=1 if smoke else 4,
+        )
         res = run_train(tcfg, pcfg, out, pretrain=pretrain, finetune=finetune)
     except (ConfigError, ValueError) as e:
         _fail(str(e))
-    print(json.dumps({"checkpoint": str(res.checkpoint), "final_loss": res.final_loss,
-                      "steps_per_s": round(res.steps_per_s, 1), "resumed_from": res.resumed_from}))
+    print(
+        json.dumps(
+            {
+                "checkpoint": str(res.checkpoint),
+                "final_loss": res.final_loss,
+                "steps_per_s": round(res.steps_per_s, 1),
+                "resumed_from": res.resumed_from,
+            }
+        )
+    )
 
 
 @app.command()
 def predict(
     ckpt: Path,
     image: Path,
-    state: Annotated[str | None, typer.Option(help="comma-separated initial wrist+hand state; "
-                                              "default: the training data's mean")] = None,
+    state: Annotated[
+        str | None,
+        typer.Option(
+            help="comma-separated initial wrist+hand state; default: the training data's mean"
+        ),
+    ] = None,
     out: Annotated[Path | None, typer.Option(help="write the trajectory (.npy or .npz)")] = None,
     plot: Annotated[Path | None, typer.Option(help="write a PNG plot of the trajectory")] = None,
     device: str = "auto",
@@ -167,8 +244,11 @@ def predict(
 
     pred = PolicyPredictor.load(ckpt, device)
     img = read_image(image)
-    s = (np.array([float(v) for v in state.split(",")], np.float32) if state
-         else pred.stats.mean.copy())
+    s = (
+        np.array([float(v) for v in state.split(",")], np.float32)
+        if state
+        else pred.stats.mean.copy()
+    )
     if s.shape != (pred.cfg.action_dim,):
         _fail(f"--state needs {pred.cfg.action_dim} values, got {s.shape[0]}")
     traj = pred.predict(img, s)
@@ -179,9 +259,16 @@ def predict(
             np.save(out, traj)
     if plot:
         plot_trajectory(traj, plot, title=f"{ckpt.name} on {image.name}")
-    print(json.dumps({"steps": traj.shape[0], "dims": traj.shape[1],
-                      "final_wrist": np.round(traj[-1, :6], 4).tolist(),
-                      "final_hand": np.round(traj[-1, 6:], 4).tolist()}))
+    print(
+        json.dumps(
+            {
+                "steps": traj.shape[0],
+                "dims": traj.shape[1],
+                "final_wrist": np.round(traj[-1, :6], 4).tolist(),
+                "final_hand": np.round(traj[-1, 6:], 4).tolist(),
+            }
+        )
+    )
 
 
 @app.command()

@@ -37,7 +37,7 @@ class StayPut:
 
 def test_episodes_are_deterministic_and_valid():
     a, sa = toy.make_episode(5, source=Source.HUMAN, split="train", embodiment=Embodiment.LEAP)
-    b, sb = toy.make_episode(5, source=Source.HUMAN, split="train", embodiment=Embodiment.LEAP)
+    b, _ = toy.make_episode(5, source=Source.HUMAN, split="train", embodiment=Embodiment.LEAP)
     np.testing.assert_array_equal(a.actions, b.actions)
     np.testing.assert_array_equal(a.image, b.image)
     assert a.actions.shape == (200, 22) and a.image.shape == (96, 96, 3)

@@ -32,7 +32,9 @@ def truth_in_robot(clip, config, augmentation=None):
     T_w_c1 = se3.make_pose(camera_in_world_from_up(clip.up_camera1), np.zeros(3))
     T_w_wrist = T_w_c1 @ se3.pose_inverse(clip.T_world_cam[0]) @ clip.T_world_wrist
     T_w_wrist = T_w_wrist @ wrist_frame(clip.hand)
-    per_frame = world_to_robot(T_w_wrist, config.workspace, augmentation)
+    per_frame = world_to_robot(
+        T_w_wrist, config.workspace, augmentation, np.array(config.nominal_wrist)
+    )
     return resample_rbf(per_frame, config.n_steps, times=clip.times)
 
 
@@ -53,11 +55,10 @@ def test_wrist_frame_is_attached_to_the_hand():
 def test_composed_trajectory_matches_truth(keypoints):
     rng = np.random.default_rng(3)
     clip = make_clip(rng, CAM, n_frames=90, noise_px=2.0, outlier_fraction=0.2)
-    config = (
-        WristConfig(cutoff_hz=None)
-        if keypoints is None
-        else WristConfig(keypoints=keypoints, cutoff_hz=None)
-    )
+    kw = {"cutoff_hz": None} if keypoints is None else {"cutoff_hz": None, "keypoints": keypoints}
+    # express rotations relative to the truth's first orientation: small, far from pi
+    nominal = so3.exp_so3(truth_in_robot(clip, WristConfig(**kw))[0, 3:])
+    config = WristConfig(nominal_wrist=tuple(map(tuple, nominal)), **kw)
     # 3D keypoints given in some other hand-attached frame (as a detector would)
     T = se3.make_pose(so3.random_rotation(rng), rng.normal(size=3))
     res = retarget_wrist(
@@ -72,11 +73,11 @@ def test_composed_trajectory_matches_truth(keypoints):
     )
     # 16 points without the fingertips constrain the rotation less than 21
     assert np.mean(pos_err) < 0.01 and np.mean(rot_err) < (2.0 if keypoints is None else 3.0)
+    assert np.abs(truth[0, 3:]).max() < 1e-9  # relative to the nominal pose
+    assert np.abs(res.wrist[:, 3:] - truth[:, 3:]).max() < 0.15  # same branch, no wrap
     d = res.diagnostics
     assert d["good_fraction"] > 0.95 and 1.0 < d["pnp_error_px"] < 4.0
     assert d["camera_path"] > 0.0 and d["gravity_method"] == "surface"
-    # the orientation is continuous
-    assert np.max(np.linalg.norm(np.diff(res.wrist[:, 3:], axis=0), axis=1)) < 0.2
 
 
 def test_positions_fit_the_workspace_and_filter_smooths():

@@ -115,7 +115,9 @@ class TrajectoryStore:
         info_path = self.root / "dataset.json"
         if info_path.exists():
             try:
-                self.info: DatasetInfo | None = DatasetInfo.from_dict(json.loads(info_path.read_text()))
+                self.info: DatasetInfo | None = DatasetInfo.from_dict(
+                    json.loads(info_path.read_text())
+                )
             except (ValueError, KeyError, TypeError) as e:
                 raise DatasetError(f"{info_path}: malformed dataset.json ({e})") from e
         elif create:
@@ -212,7 +214,9 @@ class TrajectoryStore:
 
         h = hashlib.sha256()
         h.update(json.dumps(self.info.to_dict() if self.info else {}, sort_keys=True).encode())
-        for e, s, r in zip(self._index["episode_id"], self._index["shard"], self._index["row"], strict=True):
+        for e, s, r in zip(
+            self._index["episode_id"], self._index["shard"], self._index["row"], strict=True
+        ):
             h.update(f"{e}:{s}:{r};".encode())
         return h.hexdigest()[:16]
 
@@ -307,7 +311,11 @@ class TrajectoryStore:
         named = set(self._index["shard"])
         for p in shards_dir.iterdir():
             if p.name.startswith(".tmp-") or (p.name.isdigit() and int(p.name) not in named):
-                log.warning("%s: removing unpublished shard %s (a writer was interrupted)", self.root, p.name)
+                log.warning(
+                    "%s: removing unpublished shard %s (a writer was interrupted)",
+                    self.root,
+                    p.name,
+                )
                 shutil.rmtree(p, ignore_errors=True)
 
     def __enter__(self) -> TrajectoryStore:

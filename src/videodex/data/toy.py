@@ -53,7 +53,9 @@ def _pixel_to_xy(u: float, v: float, size: int) -> tuple[float, float]:
     return x, y
 
 
-def sample_scene(rng: np.random.Generator, split: str, size: int) -> tuple[ToyScene, tuple[float, float]]:
+def sample_scene(
+    rng: np.random.Generator, split: str, size: int
+) -> tuple[ToyScene, tuple[float, float]]:
     if split not in ("train", "test"):
         raise ValueError(f"toy split must be 'train' or 'test', got {split!r}")
     grasp = bool(rng.random() < 0.5)
@@ -70,8 +72,14 @@ def sample_scene(rng: np.random.Generator, split: str, size: int) -> tuple[ToySc
     return ToyScene(np.array([x, y, TABLE_Z]), grasp, float(radius), hue), (float(u), float(v))
 
 
-def render(scene: ToyScene, uv: tuple[float, float], size: int, source: Source, split: str,
-           rng: np.random.Generator) -> np.ndarray:
+def render(
+    scene: ToyScene,
+    uv: tuple[float, float],
+    size: int,
+    source: Source,
+    split: str,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """(size, size, 3) uint8 top-down view: textured table + the disc."""
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
     if source is Source.HUMAN:  # a kitchen counter: stripes
@@ -92,8 +100,13 @@ def _min_jerk(s: np.ndarray) -> np.ndarray:
     return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
-def trajectory_for(scene: ToyScene, start: np.ndarray, source: Source, embodiment: Embodiment,
-                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def trajectory_for(
+    scene: ToyScene,
+    start: np.ndarray,
+    source: Source,
+    embodiment: Embodiment,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
     """wrist (T, 6) and hand (T, H) reaching the target from `start` (6,)."""
     t = np.linspace(0, 1, N_STEPS)
     human = source is Source.HUMAN
@@ -119,13 +132,16 @@ def trajectory_for(scene: ToyScene, start: np.ndarray, source: Source, embodimen
 
 
 def sample_start(rng: np.random.Generator, embodiment: Embodiment) -> np.ndarray:
-    wrist = np.concatenate([HOME + rng.uniform(-0.03, 0.03, 3), rng.uniform(-0.1, 0.1, 3) * [0, 0, 1]])
+    wrist = np.concatenate(
+        [HOME + rng.uniform(-0.03, 0.03, 3), rng.uniform(-0.1, 0.1, 3) * [0, 0, 1]]
+    )
     hand = np.zeros(16) if embodiment is Embodiment.LEAP else np.ones(1)
     return np.concatenate([wrist, hand]).astype(np.float32)
 
 
-def make_episode(seed: int, *, source: Source, split: str, embodiment: Embodiment,
-                 size: int = 96) -> tuple[Trajectory, ToyScene]:
+def make_episode(
+    seed: int, *, source: Source, split: str, embodiment: Embodiment, size: int = 96
+) -> tuple[Trajectory, ToyScene]:
     """One deterministic toy episode (by seed) with its ground-truth scene."""
     rng = np.random.default_rng(seed)
     scene, uv = sample_scene(rng, split, size)
@@ -134,10 +150,19 @@ def make_episode(seed: int, *, source: Source, split: str, embodiment: Embodimen
     wrist, hand = trajectory_for(scene, start, source, embodiment, rng)
     wrist[0], hand[0] = start[:6], start[6:]
     traj = Trajectory(
-        wrist=wrist, hand=hand, image=image, task=Task.REACH, embodiment=embodiment,
-        source=source, initial_state=start,
-        provenance={"generator": "toy", "seed": int(seed), "split": split,
-                    "object_id": f"{'warm' if scene.grasp else 'cool'}-{split}"},
+        wrist=wrist,
+        hand=hand,
+        image=image,
+        task=Task.REACH,
+        embodiment=embodiment,
+        source=source,
+        initial_state=start,
+        provenance={
+            "generator": "toy",
+            "seed": int(seed),
+            "split": split,
+            "object_id": f"{'warm' if scene.grasp else 'cool'}-{split}",
+        },
     )
     return traj, scene
 
@@ -148,15 +173,26 @@ def _seeds(seed: int, source: Source, split: str, n: int) -> Iterator[int]:
     return iter(range(base, base + n))
 
 
-def generate(out: str, n: int, *, source: Source, split: str = "train",
-             embodiment: Embodiment = Embodiment.LEAP, seed: int = 0, size: int = 96,
-             progress: bool = False) -> TrajectoryStore:
+def generate(
+    out: str,
+    n: int,
+    *,
+    source: Source,
+    split: str = "train",
+    embodiment: Embodiment = Embodiment.LEAP,
+    seed: int = 0,
+    size: int = 96,
+    progress: bool = False,
+) -> TrajectoryStore:
     """Write `n` toy episodes into the dataset at `out` (resumable: existing ids are skipped)."""
     from tqdm import tqdm
 
     with TrajectoryStore(out, create=True) as store:
-        for s in tqdm(list(_seeds(seed, source, split, n)), desc=f"toy {source.value}/{split}",
-                      disable=not progress):
+        for s in tqdm(
+            list(_seeds(seed, source, split, n)),
+            desc=f"toy {source.value}/{split}",
+            disable=not progress,
+        ):
             eid = f"toy-{source.value}-{split}-{s}"
             if store.has(eid):
                 continue
@@ -179,12 +215,22 @@ class ToyEvalResult:
         return dataclasses.asdict(self)
 
 
-def evaluate(predictor: Predictor, *, split: str, n: int = 100, seed: int = 1000,
-             embodiment: Embodiment = Embodiment.LEAP, size: int = 96, tol_xy: float = 0.03,
-             z_max: float = 0.10) -> ToyEvalResult:
+def evaluate(
+    predictor: Predictor,
+    *,
+    split: str,
+    n: int = 100,
+    seed: int = 1000,
+    embodiment: Embodiment = Embodiment.LEAP,
+    size: int = 96,
+    tol_xy: float = 0.03,
+    z_max: float = 0.10,
+) -> ToyEvalResult:
     """Score a predictor on `n` fresh robot episodes of `split` (same seeds for every predictor)."""
-    eps = [make_episode(s, source=Source.ROBOT, split=split, embodiment=embodiment, size=size)
-           for s in _seeds(seed, Source.ROBOT, split, n)]
+    eps = [
+        make_episode(s, source=Source.ROBOT, split=split, embodiment=embodiment, size=size)
+        for s in _seeds(seed, Source.ROBOT, split, n)
+    ]
     images = np.stack([t.image for t, _ in eps])
     states = np.stack([t.initial_state for t, _ in eps])
     pred = np.asarray(predictor.predict_batch(images, states))
@@ -202,6 +248,11 @@ def evaluate(predictor: Predictor, *, split: str, n: int = 100, seed: int = 1000
     ok = (xy_err < tol_xy) & (final[:, 2] < z_max) & (closed == grasp)
     k = int(ok.sum())
     return ToyEvalResult(
-        split=split, n=n, successes=k, success_rate=k / n, ci95=wilson_interval(k, n),
-        mean_l1=float(np.abs(pred - expect).mean()), final_xy_error_m=float(xy_err.mean()),
+        split=split,
+        n=n,
+        successes=k,
+        success_rate=k / n,
+        ci95=wilson_interval(k, n),
+        mean_l1=float(np.abs(pred - expect).mean()),
+        final_xy_error_m=float(xy_err.mean()),
     )

@@ -36,8 +36,13 @@ class ToyDemoConfig:
         return cls(n_human=64, n_robot=12, pretrain_steps=30, finetune_steps=20, eval_episodes=20)
 
 
-def run_toy_demo(out: str | Path, *, quick: bool = False, cfg: ToyDemoConfig | None = None,
-                 methods: tuple[Method, ...] = (Method.VIDEODEX, Method.BC_NDP)) -> dict:
+def run_toy_demo(
+    out: str | Path,
+    *,
+    quick: bool = False,
+    cfg: ToyDemoConfig | None = None,
+    methods: tuple[Method, ...] = (Method.VIDEODEX, Method.BC_NDP),
+) -> dict:
     cfg = cfg or (ToyDemoConfig.quick() if quick else ToyDemoConfig())
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -50,12 +55,18 @@ def run_toy_demo(out: str | Path, *, quick: bool = False, cfg: ToyDemoConfig | N
     results: dict[str, dict] = {}
     for m in methods:
         spec = METHODS[m]
-        pcfg = PolicyConfig(architecture=spec.architecture, hand_dim=Embodiment.LEAP.hand_dim,
-                            encoder=cfg.encoder)
-        tcfg = TrainConfig(method=m, pretrain_steps=cfg.pretrain_steps,
-                           finetune_steps=cfg.finetune_steps, seed=cfg.seed,
-                           freeze_encoder=cfg.freeze_encoder, device="auto",
-                           log_every=10 if quick else 50)
+        pcfg = PolicyConfig(
+            architecture=spec.architecture, hand_dim=Embodiment.LEAP.hand_dim, encoder=cfg.encoder
+        )
+        tcfg = TrainConfig(
+            method=m,
+            pretrain_steps=cfg.pretrain_steps,
+            finetune_steps=cfg.finetune_steps,
+            seed=cfg.seed,
+            freeze_encoder=cfg.freeze_encoder,
+            device="auto",
+            log_every=10 if quick else 50,
+        )
         run_dir = out / "runs" / m.value
         ckpt = run_dir / "policy.pt"
         if not ckpt.exists():
@@ -68,25 +79,36 @@ def run_toy_demo(out: str | Path, *, quick: bool = False, cfg: ToyDemoConfig | N
     table = format_table(results)
     print(table)
     elapsed = time.perf_counter() - t0
-    report = ["# VideoDex demo: toy reach world", "",
-              f"{cfg.n_human} human clips (pretraining), {cfg.n_robot} robot demos (fine-tuning); "
-              f"{cfg.eval_episodes} paired evaluation episodes per split. "
-              f"Success = final wrist within 3 cm of the disc, low, and the right grasp.", "",
-              table, "", "Training curves: "
-              + ", ".join(f"[{m}](runs/{m}/report.md)" for m in results), "",
-              f"Wall time {elapsed:.0f} s.", ""]
+    report = [
+        "# VideoDex demo: toy reach world",
+        "",
+        f"{cfg.n_human} human clips (pretraining), {cfg.n_robot} robot demos (fine-tuning); "
+        f"{cfg.eval_episodes} paired evaluation episodes per split. "
+        f"Success = final wrist within 3 cm of the disc, low, and the right grasp.",
+        "",
+        table,
+        "",
+        "Training curves: " + ", ".join(f"[{m}](runs/{m}/report.md)" for m in results),
+        "",
+        f"Wall time {elapsed:.0f} s.",
+        "",
+    ]
     (out / "report.md").write_text("\n".join(report))
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     return results
 
 
 def format_table(results: dict[str, dict]) -> str:
-    lines = ["| method | split | success | 95 % CI | mean L1 | final xy error (cm) |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| method | split | success | 95 % CI | mean L1 | final xy error (cm) |",
+        "|---|---|---|---|---|---|",
+    ]
     for m, by_split in results.items():
         for split, r in by_split.items():
             lo, hi = r["ci95"]
-            lines.append(f"| {m} | {split} | {r['success_rate']:.2f} ({r['successes']}/{r['n']}) "
-                         f"| [{lo:.2f}, {hi:.2f}] | {r['mean_l1']:.4f} | "
-                         f"{100 * r['final_xy_error_m']:.1f} |")
+            lines.append(
+                f"| {m} | {split} | {r['success_rate']:.2f} ({r['successes']}/{r['n']}) "
+                f"| [{lo:.2f}, {hi:.2f}] | {r['mean_l1']:.4f} | "
+                f"{100 * r['final_xy_error_m']:.1f} |"
+            )
     return "\n".join(lines)

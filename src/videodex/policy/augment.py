@@ -31,8 +31,13 @@ def grayscale(x: torch.Tensor) -> torch.Tensor:
     return torch.einsum("bchw,c->bhw", x, _GRAY.to(x))[:, None]
 
 
-def color_jitter(x: torch.Tensor, brightness: torch.Tensor, contrast: torch.Tensor,
-                 saturation: torch.Tensor, hue: torch.Tensor) -> torch.Tensor:
+def color_jitter(
+    x: torch.Tensor,
+    brightness: torch.Tensor,
+    contrast: torch.Tensor,
+    saturation: torch.Tensor,
+    hue: torch.Tensor,
+) -> torch.Tensor:
     """x (B, 3, H, W) in [0, 1]; factors (B,) (brightness/contrast/saturation: 1 = identity;
     hue: fraction of a full turn, 0 = identity). Returns (B, 3, H, W) in [0, 1]."""
     b = brightness.view(-1, 1, 1, 1)
@@ -55,8 +60,17 @@ class PaperAugment(nn.Module):
 
     Randomness comes from torch's global generator (seed it for reproducible batches)."""
 
-    def __init__(self, size: int, *, scale=(0.8, 1.0), brightness=0.4, contrast=0.3,
-                 saturation=0.3, hue=0.3, p_gray=0.05) -> None:
+    def __init__(
+        self,
+        size: int,
+        *,
+        scale=(0.8, 1.0),
+        brightness=0.4,
+        contrast=0.3,
+        saturation=0.3,
+        hue=0.3,
+        p_gray=0.05,
+    ) -> None:
         super().__init__()
         import kornia.augmentation as K
 
@@ -93,6 +107,7 @@ def to_float(images: torch.Tensor, size: int) -> torch.Tensor:
         images = images.permute(0, 3, 1, 2)
     x = images.float() / 255.0 if images.dtype == torch.uint8 else images.float()
     if x.shape[-2:] != (size, size):
-        x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False,
-                          antialias=True)
+        x = F.interpolate(
+            x, size=(size, size), mode="bilinear", align_corners=False, antialias=True
+        )
     return x

@@ -23,9 +23,17 @@ class CheckpointError(ValueError):
     """A checkpoint file that is missing, unreadable or not a videodex policy."""
 
 
-def save(path: str | Path, *, model: torch.nn.Module, policy_cfg: PolicyConfig,
-         train_cfg: TrainConfig, stats: NormStats, encoder_identity: dict[str, Any],
-         embodiment: str, extra: dict[str, Any] | None = None) -> Path:
+def save(
+    path: str | Path,
+    *,
+    model: torch.nn.Module,
+    policy_cfg: PolicyConfig,
+    train_cfg: TrainConfig,
+    stats: NormStats,
+    encoder_identity: dict[str, Any],
+    embodiment: str,
+    extra: dict[str, Any] | None = None,
+) -> Path:
     """Atomically write a checkpoint (temp file + os.replace: a killed job never leaves half a file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -55,7 +63,9 @@ def load(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:
     except Exception as e:  # torch raises many kinds for a damaged or foreign file
         raise CheckpointError(f"{path}: not a readable torch checkpoint ({e})") from e
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a videodex policy checkpoint (format {FORMAT} expected)")
+        raise CheckpointError(
+            f"{path}: not a videodex policy checkpoint (format {FORMAT} expected)"
+        )
     blob["policy_config"] = from_dict(PolicyConfig, blob["policy_config"])
     blob["train_config"] = from_dict(TrainConfig, blob["train_config"])
     blob["stats"] = NormStats.from_dict(blob["stats"])

@@ -41,9 +41,7 @@ class NDPStream(nn.Module):
         out = self.head(torch.relu(self.trunk(h)))
         goal = out[:, : self.d]
         weights = out[:, self.d :].reshape(-1, self.d, self.n_basis) * self.cfg.ndp_weight_scale
-        return dmp.rollout(
-            y0, goal, weights, alpha_z=self.cfg.alpha_z, n_steps=self.cfg.n_steps
-        )
+        return dmp.rollout(y0, goal, weights, alpha_z=self.cfg.alpha_z, n_steps=self.cfg.n_steps)
 
 
 class OpenStream(nn.Module):

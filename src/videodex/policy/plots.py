@@ -9,8 +9,9 @@ import numpy as np
 WRIST_LABELS = ("x", "y", "z", "rx", "ry", "rz")
 
 
-def plot_trajectory(traj: np.ndarray, path: str | Path, *, title: str = "",
-                    reference: np.ndarray | None = None) -> Path:
+def plot_trajectory(
+    traj: np.ndarray, path: str | Path, *, title: str = "", reference: np.ndarray | None = None
+) -> Path:
     """traj (T, 6 + H): wrist position (m), rotation vector (rad), hand joints; optional reference
     drawn dashed (e.g. the expert's trajectory)."""
     import matplotlib
@@ -20,8 +21,11 @@ def plot_trajectory(traj: np.ndarray, path: str | Path, *, title: str = "",
 
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
     t = np.arange(traj.shape[0])
-    groups = [(slice(0, 3), "wrist position (m)"), (slice(3, 6), "wrist rotation (rad)"),
-              (slice(6, traj.shape[1]), "hand")]
+    groups = [
+        (slice(0, 3), "wrist position (m)"),
+        (slice(3, 6), "wrist rotation (rad)"),
+        (slice(6, traj.shape[1]), "hand"),
+    ]
     for ax, (sl, name) in zip(axes, groups, strict=True):
         for j in range(sl.start, sl.stop):
             label = WRIST_LABELS[j] if j < 6 else None

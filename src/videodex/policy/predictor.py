@@ -18,8 +18,14 @@ from videodex.policy.networks import TrajectoryPolicy
 class PolicyPredictor:
     """Wraps a TrajectoryPolicy and its normaliser. Implements `videodex.data.predictor.Predictor`."""
 
-    def __init__(self, model: TrajectoryPolicy, stats: NormStats, cfg: PolicyConfig,
-                 device: str = "cpu", batch_size: int = 64) -> None:
+    def __init__(
+        self,
+        model: TrajectoryPolicy,
+        stats: NormStats,
+        cfg: PolicyConfig,
+        device: str = "cpu",
+        batch_size: int = 64,
+    ) -> None:
         self.model = model.to(device).eval()
         self.stats, self.cfg, self.device, self.batch_size = stats, cfg, device, batch_size
 
@@ -41,14 +47,22 @@ class PolicyPredictor:
         images = np.asarray(images)
         states = np.asarray(states, dtype=np.float32)
         if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != np.uint8:
-            raise ValueError(f"images must be (B, H, W, 3) uint8, got {images.shape} {images.dtype}")
+            raise ValueError(
+                f"images must be (B, H, W, 3) uint8, got {images.shape} {images.dtype}"
+            )
         if states.shape != (len(images), self.cfg.action_dim):
-            raise ValueError(f"states must be ({len(images)}, {self.cfg.action_dim}), got {states.shape}")
+            raise ValueError(
+                f"states must be ({len(images)}, {self.cfg.action_dim}), got {states.shape}"
+            )
         out = []
         for i in range(0, len(images), self.batch_size):
-            x = to_float(torch.from_numpy(images[i : i + self.batch_size]).to(self.device),
-                         self.cfg.image_size)
-            s = torch.from_numpy(self.stats.normalize(states[i : i + self.batch_size])).to(self.device)
+            x = to_float(
+                torch.from_numpy(images[i : i + self.batch_size]).to(self.device),
+                self.cfg.image_size,
+            )
+            s = torch.from_numpy(self.stats.normalize(states[i : i + self.batch_size])).to(
+                self.device
+            )
             out.append(self.stats.denormalize(self.model(s, images=x)).float().cpu().numpy())
         return np.concatenate(out)
 

@@ -26,7 +26,13 @@ from videodex.policy.augment import build_augment, to_float
 from videodex.policy.config import ConfigError, PolicyConfig, TrainConfig, to_dict
 from videodex.policy.encoders import build_encoder
 from videodex.policy.networks import TrajectoryPolicy
-from videodex.policy.train_data import StageData, batch_indices, cached_views, encode_views, load_stage
+from videodex.policy.train_data import (
+    StageData,
+    batch_indices,
+    cached_views,
+    encode_views,
+    load_stage,
+)
 
 log = logging.getLogger(__name__)
 
@@ -50,9 +56,16 @@ def _resume_key(train_cfg: TrainConfig, policy_cfg: PolicyConfig, datasets: dict
     return {"train": t, "policy": to_dict(policy_cfg), "datasets": datasets}
 
 
-def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
-          pretrain: str | Path | None = None, finetune: str | Path | None = None,
-          stop_after: int | None = None, progress: bool = True) -> TrainResult:
+def train(
+    train_cfg: TrainConfig,
+    policy_cfg: PolicyConfig,
+    out: str | Path,
+    *,
+    pretrain: str | Path | None = None,
+    finetune: str | Path | None = None,
+    stop_after: int | None = None,
+    progress: bool = True,
+) -> TrainResult:
     """Train `train_cfg.method` on the given datasets into `out` (resuming when possible).
 
     stop_after: stop (with a checkpoint) after this many global steps — for tests of resume.
@@ -60,13 +73,19 @@ def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
     out = Path(out)
     spec = train_cfg.spec
     if spec.pretrain and pretrain is None:
-        raise ConfigError(f"method {train_cfg.method.value} pretrains on human clips: give --pretrain")
+        raise ConfigError(
+            f"method {train_cfg.method.value} pretrains on human clips: give --pretrain"
+        )
     if not spec.pretrain and pretrain is not None:
         raise ConfigError(f"method {train_cfg.method.value} uses robot demos only: drop --pretrain")
     if policy_cfg.architecture is not spec.architecture:
-        raise ConfigError(f"method {train_cfg.method.value} needs architecture {spec.architecture.value}")
-    stages_in = [("pretrain", pretrain, train_cfg.pretrain_steps),
-                 ("finetune", finetune, train_cfg.finetune_steps)]
+        raise ConfigError(
+            f"method {train_cfg.method.value} needs architecture {spec.architecture.value}"
+        )
+    stages_in = [
+        ("pretrain", pretrain, train_cfg.pretrain_steps),
+        ("finetune", finetune, train_cfg.finetune_steps),
+    ]
     stages_in = [(n, TrajectoryStore(p), s) for n, p, s in stages_in if p is not None and s > 0]
     if not stages_in:
         raise ConfigError("nothing to train: give a dataset with a positive number of steps")
@@ -79,14 +98,19 @@ def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
         raise ConfigError(f"datasets mix embodiments {sorted(e.value for e in embodiments)}")
     embodiment = embodiments.pop()
     if embodiment.hand_dim != policy_cfg.hand_dim:
-        raise ConfigError(f"policy hand_dim {policy_cfg.hand_dim} != dataset's {embodiment.hand_dim}")
+        raise ConfigError(
+            f"policy hand_dim {policy_cfg.hand_dim} != dataset's {embodiment.hand_dim}"
+        )
     stats = merge_stats([s.stats() for s in stores])
     datasets = {n: {"path": str(s.root), "fingerprint": s.fingerprint()} for n, s, _ in stages_in}
     device = train_cfg.device.resolve()
 
     torch.manual_seed(train_cfg.seed)
-    encoder = build_encoder(policy_cfg.encoder, policy_cfg.encoder_weights,
-                            weights_format=policy_cfg.encoder_weights_format)
+    encoder = build_encoder(
+        policy_cfg.encoder,
+        policy_cfg.encoder_weights,
+        weights_format=policy_cfg.encoder_weights_format,
+    )
     model = TrajectoryPolicy(encoder, policy_cfg).to(device)
     if train_cfg.freeze_encoder:
         for p in model.encoder.parameters():
@@ -111,11 +135,27 @@ def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
     if train_cfg.freeze_encoder:
         for st, (_, s, _) in zip(stages, stages_in, strict=True):
             views = train_cfg.aug_views if train_cfg.augment else 0
-            fkey = {"encoder": identity, "dataset": s.fingerprint(), "size": policy_cfg.image_size,
-                    "views": views, "seed": train_cfg.seed, "bf16": train_cfg.bf16}
-            st.features = cached_views(out / "features", fkey, lambda st=st, views=views: encode_views(
-                model.encoder, st.images, size=policy_cfg.image_size, views=views,
-                seed=train_cfg.seed, device=device, bf16=train_cfg.bf16))
+            fkey = {
+                "encoder": identity,
+                "dataset": s.fingerprint(),
+                "size": policy_cfg.image_size,
+                "views": views,
+                "seed": train_cfg.seed,
+                "bf16": train_cfg.bf16,
+            }
+            st.features = cached_views(
+                out / "features",
+                fkey,
+                lambda st=st, views=views: encode_views(
+                    model.encoder,
+                    st.images,
+                    size=policy_cfg.image_size,
+                    views=views,
+                    seed=train_cfg.seed,
+                    device=device,
+                    bf16=train_cfg.bf16,
+                ),
+            )
             st.images = None
     augment = build_augment(policy_cfg.image_size).to(device) if train_cfg.augment else None
 
@@ -127,8 +167,12 @@ def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
     t0, steps_done = time.perf_counter(), 0
     final_loss: dict[str, float] = {}
     total = sum(s for _, _, s in stages_in)
-    bar = tqdm(total=total, initial=global_step, desc=f"train {train_cfg.method.value}",
-               disable=not progress)
+    bar = tqdm(
+        total=total,
+        initial=global_step,
+        desc=f"train {train_cfg.method.value}",
+        disable=not progress,
+    )
     stopped = False
     for si, ((name, _, n_steps), data) in enumerate(zip(stages_in, stages, strict=True)):
         if si < start_stage:
@@ -147,7 +191,8 @@ def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
             if not np.isfinite(loss):
                 raise TrainingDivergedError(
                     f"{out}: loss is {loss} at stage {name} step {step}; last good checkpoint: "
-                    f"{last if last.exists() else 'none'} (try a lower --lr)")
+                    f"{last if last.exists() else 'none'} (try a lower --lr)"
+                )
             running.append(loss)
             global_step += 1
             steps_done += 1
@@ -155,9 +200,16 @@ def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
             if (step + 1) % train_cfg.log_every == 0 or step + 1 == n_steps:
                 mean = float(np.mean(running))
                 running = []
-                rows.append({"stage": name, "stage_index": si, "step": step + 1,
-                             "global_step": global_step, "loss": mean,
-                             "seconds": time.perf_counter() - t0})
+                rows.append(
+                    {
+                        "stage": name,
+                        "stage_index": si,
+                        "step": step + 1,
+                        "global_step": global_step,
+                        "loss": mean,
+                        "seconds": time.perf_counter() - t0,
+                    }
+                )
                 bar.set_postfix(stage=name, loss=f"{mean:.4f}")
                 if writer is not None:
                     writer.add_scalar(f"loss/{name}", mean, global_step)
@@ -166,13 +218,23 @@ def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
             must_stop = stop_after is not None and global_step >= stop_after
             if (step + 1) % train_cfg.ckpt_every == 0 or done or must_stop:
                 nxt = (si + 1, 0) if done else (si, step + 1)
-                checkpoint.save(last, model=model, policy_cfg=policy_cfg, train_cfg=train_cfg,
-                                stats=stats, encoder_identity=identity,
-                                embodiment=embodiment.value,
-                                extra={"resume_key": key, "stage": nxt[0], "stage_step": nxt[1],
-                                       "optimizer": None if done else opt.state_dict(),
-                                       "global_step": global_step,
-                                       "running_loss": [float(v) for v in running]})
+                checkpoint.save(
+                    last,
+                    model=model,
+                    policy_cfg=policy_cfg,
+                    train_cfg=train_cfg,
+                    stats=stats,
+                    encoder_identity=identity,
+                    embodiment=embodiment.value,
+                    extra={
+                        "resume_key": key,
+                        "stage": nxt[0],
+                        "stage_step": nxt[1],
+                        "optimizer": None if done else opt.state_dict(),
+                        "global_step": global_step,
+                        "running_loss": [float(v) for v in running],
+                    },
+                )
                 _write_metrics(metrics_path, rows)
             if must_stop:
                 stopped = True
@@ -185,31 +247,53 @@ def train(train_cfg: TrainConfig, policy_cfg: PolicyConfig, out: str | Path, *,
     elapsed = time.perf_counter() - t0
     final = out / "policy.pt"
     if not stopped:
-        checkpoint.save(final, model=model, policy_cfg=policy_cfg, train_cfg=train_cfg, stats=stats,
-                        encoder_identity=identity, embodiment=embodiment.value,
-                        extra={"global_step": global_step, "final_loss": final_loss})
+        checkpoint.save(
+            final,
+            model=model,
+            policy_cfg=policy_cfg,
+            train_cfg=train_cfg,
+            stats=stats,
+            encoder_identity=identity,
+            embodiment=embodiment.value,
+            extra={"global_step": global_step, "final_loss": final_loss},
+        )
         _write_metrics(metrics_path, rows)
         write_report(out, rows, train_cfg)
-    return TrainResult(final if not stopped else last, final_loss,
-                       steps_done / elapsed if elapsed > 0 else 0.0, resumed_from)
+    return TrainResult(
+        final if not stopped else last,
+        final_loss,
+        steps_done / elapsed if elapsed > 0 else 0.0,
+        resumed_from,
+    )
 
 
-def _step(model, opt, data: StageData, augment, train_cfg: TrainConfig, policy_cfg: PolicyConfig,
-          stage: int, step: int, device: str) -> float:
+def _step(
+    model,
+    opt,
+    data: StageData,
+    augment,
+    train_cfg: TrainConfig,
+    policy_cfg: PolicyConfig,
+    stage: int,
+    step: int,
+    device: str,
+) -> float:
     idx = batch_indices(len(data), train_cfg.batch_size, train_cfg.seed, stage, step)
     state = data.states[idx].to(device)
     target = data.actions[idx].to(device)
     if data.features is not None:
         view = np.random.default_rng([train_cfg.seed, stage, step, 7]).integers(
-            0, data.features.shape[0], size=len(idx))
+            0, data.features.shape[0], size=len(idx)
+        )
         pred = model(state, feature=data.features[view, idx].to(device))
     else:
         torch.manual_seed(hash((train_cfg.seed, stage, step)) % (2**31))
         x = to_float(data.images[idx].to(device), policy_cfg.image_size)
         if augment is not None:
             x = augment(x)
-        with torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16,
-                            enabled=train_cfg.bf16):
+        with torch.autocast(
+            device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=train_cfg.bf16
+        ):
             feat = model.encoder(x)
         pred = model(state, feature=feat.float())
     loss = torch.nn.functional.l1_loss(pred, target)
@@ -270,8 +354,12 @@ def write_report(out: Path, rows: list[dict], train_cfg: TrainConfig) -> None:
     fig.savefig(out / "loss.png", dpi=100)
     plt.close(fig)
     last = {x["stage"]: float(x["loss"]) for x in rows}
-    lines = [f"# Training report: {train_cfg.method.value}", "",
-             "| stage | final loss |", "|---|---|"]
+    lines = [
+        f"# Training report: {train_cfg.method.value}",
+        "",
+        "| stage | final loss |",
+        "|---|---|",
+    ]
     lines += [f"| {k} | {v:.4f} |" for k, v in last.items()]
     lines += ["", "![loss](loss.png)", ""]
     (out / "report.md").write_text("\n".join(lines))

@@ -55,8 +55,17 @@ def batch_indices(n: int, batch_size: int, seed: int, stage: int, step: int) -> 
 
 
 @torch.no_grad()
-def encode_views(encoder: torch.nn.Module, images: torch.Tensor, *, size: int, views: int,
-                 seed: int, device: str, batch_size: int = 64, bf16: bool = False) -> torch.Tensor:
+def encode_views(
+    encoder: torch.nn.Module,
+    images: torch.Tensor,
+    *,
+    size: int,
+    views: int,
+    seed: int,
+    device: str,
+    batch_size: int = 64,
+    bf16: bool = False,
+) -> torch.Tensor:
     """(N, 3, h, w) uint8 -> (views + 1, N, F) float32 features; view 0 is the clean image."""
     encoder.eval()
     augment = build_augment(size).to(device)
@@ -70,8 +79,9 @@ def encode_views(encoder: torch.nn.Module, images: torch.Tensor, *, size: int, v
                 x = to_float(images[i : i + batch_size].to(device), size)
                 if v > 0:
                     x = augment(x)
-                with torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16,
-                                    enabled=bf16):
+                with torch.autocast(
+                    device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=bf16
+                ):
                     feats.append(encoder(x).float().cpu())
             out.append(torch.cat(feats))
     finally:

@@ -94,6 +94,8 @@ class EnergyConfig:
     pinch_distance: float = 0.03
     pinch_width: float = 0.005
     reg_weight: float = 2e-6
+    coupling_weight: float = 2e-5
+    coupling_ratio: float = 0.7
     smooth_weight: float = 2e-5
     rest_q: tuple[float, ...] = tuple(REST_Q.tolist())
 
@@ -110,7 +112,7 @@ class EnergyConfig:
         for name in ("pinch_weight",):
             if getattr(self, name) < 1:
                 raise EnergyConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("pinch_distance", "reg_weight", "smooth_weight"):
+        for name in ("pinch_distance", "reg_weight", "coupling_weight", "smooth_weight"):
             if getattr(self, name) < 0:
                 raise EnergyConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -172,10 +174,18 @@ def frame_energy(
     # a tiny epsilon keeps the norm differentiable at r = 0
     n = torch.sqrt((r * r).sum(-1) + 1e-18)
     e = (w * huber(n, cfg.huber_delta)).sum(-1)
-    if include_reg and cfg.reg_weight > 0:
-        rest = torch.as_tensor(cfg.rest_q, dtype=qt.dtype, device=qt.device)
-        e = e + cfg.reg_weight * ((qt - rest) ** 2).sum(-1)
+    if include_reg:
+        e = e + posture_prior(qt, cfg)
     return e if is_t else e.detach().numpy()
+
+
+def posture_prior(q: Tensor, cfg: EnergyConfig) -> Tensor:
+    """(..., 16) -> (...,) m^2: lam_reg |q - q_rest|^2 + lam_c sum_f (q_DIP - k q_PIP)^2 over the
+    index, middle and ring fingers (human DIP flexion follows about 0.7 of the PIP's)."""
+    rest = torch.as_tensor(cfg.rest_q, dtype=q.dtype, device=q.device)
+    e = cfg.reg_weight * ((q - rest) ** 2).sum(-1)
+    dip, pip = q[..., [3, 7, 11]], q[..., [2, 6, 10]]
+    return e + cfg.coupling_weight * ((dip - cfg.coupling_ratio * pip) ** 2).sum(-1)
 
 
 def clip_energy(

@@ -29,6 +29,7 @@ from videodex.retarget.hand_energy import (
     EnergyConfig,
     frame_energy,
     huber,
+    posture_prior,
     vector_weights,
 )
 from videodex.robots import leap_hand
@@ -53,11 +54,15 @@ class SolverError(ValueError):
 class SolverConfig:
     """Iteration counts and Levenberg-Marquardt settings."""
 
-    independent_iters: int = 15
-    coupled_iters: int = 10
+    independent_iters: int = 8
+    coupled_iters: int = 4
     damping: float = 1e-3  # initial LM damping, relative to diag(H)
     step_limit: float = 0.6  # rad, per joint per iteration
-    dtype: torch.dtype = torch.float64
+    dtype: torch.dtype = torch.float32  # float64 gives the same poses (to ~1e-6 rad), slower
+    propagate_rounds: int = 2  # neighbour warm-start rounds (see `_propagate`)
+    propagate_iters: int = 4
+    jump: float = 0.3  # rad: frames jumping more than this from a neighbour are re-tried
+    threads: int | None = 1  # torch threads while solving (tiny ops: more threads only cost)
 
     def __post_init__(self) -> None:
         if self.independent_iters < 0 or self.coupled_iters < 0:
@@ -87,6 +92,15 @@ class _Problem:
         self.rest = torch.as_tensor(cfg.rest_q, dtype=dtype)
         self.lo = torch.as_tensor(leap_hand.LOWER, dtype=dtype)
         self.hi = torch.as_tensor(leap_hand.UPPER, dtype=dtype)
+        # the posture prior is quadratic: its (half) Hessian is a constant matrix
+        hp = np.eye(leap_hand.DOF) * cfg.reg_weight
+        k, lam = cfg.coupling_ratio, cfg.coupling_weight
+        for pip, dip in ((2, 3), (6, 7), (10, 11)):
+            hp[dip, dip] += lam
+            hp[pip, pip] += lam * k * k
+            hp[pip, dip] -= lam * k
+            hp[dip, pip] -= lam * k
+        self.prior_hess = torch.as_tensor(hp, dtype=dtype)
 
     def linearize(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Residuals r (T, 10, 3) m, compact tip Jacobian (T, 3, 16) m/rad, E(q) (T,) m^2.
@@ -98,7 +112,7 @@ class _Problem:
         r = self.v_h - self.c[:, None] * (self.sel @ pts)
         n = torch.sqrt((r * r).sum(-1) + 1e-18)
         e = (self.w * huber(n, self.cfg.huber_delta)).sum(-1)
-        e = e + self.cfg.reg_weight * ((q - self.rest) ** 2).sum(-1)
+        e = e + posture_prior(q, self.cfg)
         return r, jc.permute(0, 2, 1, 3).reshape(q.shape[0], 3, leap_hand.DOF), e
 
     def normal_equations(self, q: Tensor, r: Tensor, jc: Tensor) -> tuple[Tensor, Tensor]:
@@ -116,9 +130,18 @@ class _Problem:
         hess = (jc.transpose(1, 2) @ jc) * m
         u = st.T @ ((omega * self.c)[..., None] * r)  # (T, 4, 3)
         grad = -(jc * u.repeat_interleave(4, dim=1).transpose(1, 2)).sum(1)
-        hess = hess + self.cfg.reg_weight * torch.eye(leap_hand.DOF, dtype=q.dtype)
-        grad = grad + self.cfg.reg_weight * (q - self.rest)
+        hess = hess + self.prior_hess
+        grad = grad + self.cfg.reg_weight * (q - self.rest) + self.prior_grad_coupling(q)
         return hess, grad
+
+    def prior_grad_coupling(self, q: Tensor) -> Tensor:
+        """Gradient (half of it, like the rest of g) of the DIP-PIP coupling term."""
+        k, lam = self.cfg.coupling_ratio, self.cfg.coupling_weight
+        d = q[:, [3, 7, 11]] - k * q[:, [2, 6, 10]]
+        g = torch.zeros_like(q)
+        g[:, [3, 7, 11]] = lam * d
+        g[:, [2, 6, 10]] = -lam * k * d
+        return g
 
 
 def _smooth(q: Tensor, nb_sum: Tensor, nb_cnt: Tensor) -> Tensor:
@@ -175,7 +198,7 @@ def _lm(
 
 
 @functools.cache
-def _finger_grid(n_side: int = 5, n_mcp: int = 7, n_pip: int = 6, n_dip: int = 4) -> np.ndarray:
+def _finger_grid(n_side: int = 6, n_mcp: int = 8, n_pip: int = 6, n_dip: int = 4) -> np.ndarray:
     """(K, 16) poses: each finger runs through the same grid of its own four joints' ranges.
 
     The tip of finger f depends only on its joints, so one FK of these K poses gives K candidate
@@ -236,6 +259,22 @@ def solve(
         raise SolverError("v_h contains NaN or inf; drop or fill invalid frames first")
     t = vh.shape[0]
     prob = _Problem(vh, cfg, solver.dtype)
+    threads = torch.get_num_threads()
+    if solver.threads is not None:
+        torch.set_num_threads(solver.threads)
+    try:
+        q = _solve(prob, solver, q_init, t)
+    finally:
+        torch.set_num_threads(threads)
+    # back to float64, clipped there (a float32 limit can lie just outside the float64 one)
+    q64 = leap_hand.clip_to_limits(q.to(torch.float64))
+    with torch.no_grad():
+        energy = frame_energy(q64, vh.to(torch.float64), cfg)
+    return SolveResult(q=q64.numpy().copy(), energy=energy.numpy().copy())
+
+
+def _solve(prob: _Problem, solver: SolverConfig, q_init: np.ndarray | None, t: int) -> Tensor:
+    cfg = prob.cfg
     with torch.no_grad():
         if q_init is not None:
             q0 = torch.as_tensor(np.asarray(q_init), dtype=solver.dtype)
@@ -246,6 +285,32 @@ def solve(
             q = coarse_pass(prob)
         q = _lm(prob, q, solver.independent_iters, False, solver.damping, solver.step_limit)
         if cfg.smooth_weight > 0 and t > 1:
+            for _ in range(solver.propagate_rounds):
+                q = _propagate(prob, q, solver)
             q = _lm(prob, q, solver.coupled_iters, True, solver.damping, solver.step_limit)
-        energy = frame_energy(q, vh, cfg, weights=prob.w)
-    return SolveResult(q=q.numpy().copy(), energy=energy.numpy().copy())
+    return q
+
+
+def _propagate(prob: _Problem, q: Tensor, solver: SolverConfig) -> Tensor:
+    """Warm start from the neighbours, in parallel: every frame that jumps by more than
+    `jump` rad from a neighbour is re-solved from its previous and from its next frame's pose;
+    the candidate (own, from-previous, from-next) with the lowest energy plus smoothness to the
+    current neighbours wins. Basin flips of single frames (e.g. a finger's side joint) vanish."""
+    prev = torch.cat([q[:1], q[:-1]])
+    nxt = torch.cat([q[1:], q[-1:]])
+    jump = torch.maximum((q - prev).abs().amax(-1), (q - nxt).abs().amax(-1)) > solver.jump
+    idx = torch.nonzero(jump)[:, 0]
+    if idx.numel() == 0:
+        return q
+    sub = _Problem(prob.v_h[idx].repeat(2, 1, 1), prob.cfg, q.dtype)
+    start = torch.cat([prev[idx], nxt[idx]])
+    cand = _lm(sub, start, solver.propagate_iters, False, solver.damping, solver.step_limit)
+    cand = torch.cat([q[idx], cand]).reshape(3, idx.numel(), leap_hand.DOF)
+    vh = prob.v_h[idx].expand(3, -1, -1, -1)
+    e = frame_energy(cand, vh, prob.cfg, weights=prob.w[idx].expand(3, -1, -1))
+    lam = prob.cfg.smooth_weight
+    e = e + lam * (((cand - prev[idx]) ** 2).sum(-1) + ((cand - nxt[idx]) ** 2).sum(-1))
+    best = e.argmin(0)
+    out = q.clone()
+    out[idx] = cand[best, torch.arange(idx.numel())]
+    return out

@@ -1,0 +1,152 @@
+"""Bundle adjustment (scipy least_squares, sparse Jacobian) and trajectory alignment metrics.
+
+Poses here are world-to-camera, T_cw, stored as (rotation vector, translation); points are in
+the world (the odometry's first camera). Pixels follow `Intrinsics` (no distortion).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from videodex.geometry.errors import DegenerateInputError, ShapeError
+from videodex.geometry.intrinsics import Intrinsics
+from videodex.geometry.so3 import exp_so3
+
+
+def _rotate(rv: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Rotate points p (N, 3) by rotation vectors rv (N, 3) (Rodrigues, vectorised)."""
+    theta = np.linalg.norm(rv, axis=1, keepdims=True)
+    small = theta < 1e-9
+    k = np.where(small, 0.0, rv / np.where(small, 1.0, theta))
+    c, s = np.cos(theta), np.sin(theta)
+    kxp = np.cross(k, p)
+    kdp = np.sum(k * p, axis=1, keepdims=True)
+    out = p * c + kxp * s + k * kdp * (1 - c)
+    return np.where(small, p + np.cross(rv, p), out)
+
+
+@dataclasses.dataclass
+class BundleProblem:
+    """poses: (C, 6) [rotvec | t] of T_cw; points: (P, 3); obs_cam, obs_pt: (O,) indices;
+    obs_uv: (O, 2) px; fixed: (C,) bool poses held constant (at least one for the gauge)."""
+
+    poses: np.ndarray
+    points: np.ndarray
+    obs_cam: np.ndarray
+    obs_pt: np.ndarray
+    obs_uv: np.ndarray
+    fixed: np.ndarray
+
+
+def reprojection_residuals(
+    poses: np.ndarray, points: np.ndarray, cam: np.ndarray, pt: np.ndarray, uv: np.ndarray,
+    intrinsics: Intrinsics,
+) -> np.ndarray:  # fmt: skip
+    """(O, 2) pixel residuals of observations (cam, pt, uv) under poses (C, 6) and points (P, 3)."""
+    pc = _rotate(poses[cam, :3], points[pt]) + poses[cam, 3:]
+    z = np.maximum(pc[:, 2], 1e-6)
+    u = intrinsics.fx * pc[:, 0] / z + intrinsics.cx
+    v = intrinsics.fy * pc[:, 1] / z + intrinsics.cy
+    return np.stack([u - uv[:, 0], v - uv[:, 1]], axis=1)
+
+
+def bundle_adjust(
+    problem: BundleProblem,
+    intrinsics: Intrinsics,
+    huber_px: float = 2.0,
+    max_nfev: int = 20,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Jointly refine free poses and all points (robust Huber loss on pixel residuals).
+
+    Returns (poses (C, 6), points (P, 3), final RMS residual px over the observations).
+    """
+    poses, points = np.asarray(problem.poses, float), np.asarray(problem.points, float)
+    cam, pt, uv = problem.obs_cam, problem.obs_pt, np.asarray(problem.obs_uv, float)
+    if poses.ndim != 2 or poses.shape[1] != 6 or points.ndim != 2 or points.shape[1] != 3:
+        raise ShapeError(
+            f"poses (C, 6) and points (P, 3) expected, got {poses.shape}, {points.shape}"
+        )
+    fixed = np.asarray(problem.fixed, dtype=bool)
+    if not fixed.any():
+        raise DegenerateInputError("bundle_adjust: fix at least one pose (gauge freedom)")
+    free = np.flatnonzero(~fixed)
+    slot = -np.ones(len(poses), dtype=int)
+    slot[free] = np.arange(len(free))
+    n_pose, n_pts = 6 * len(free), 3 * len(points)
+    if len(cam) == 0:
+        return poses, points, 0.0
+
+    def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = poses.copy()
+        p[free] = x[:n_pose].reshape(-1, 6)
+        return p, x[n_pose:].reshape(-1, 3)
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        p, X = unpack(x)
+        return reprojection_residuals(p, X, cam, pt, uv, intrinsics).reshape(-1)
+
+    A = lil_matrix((2 * len(cam), n_pose + n_pts), dtype=np.int8)
+    rows = np.arange(len(cam))
+    has_pose = slot[cam] >= 0
+    for k in range(6):
+        for r in (0, 1):
+            A[2 * rows[has_pose] + r, 6 * slot[cam[has_pose]] + k] = 1
+    for k in range(3):
+        for r in (0, 1):
+            A[2 * rows + r, n_pose + 3 * pt + k] = 1
+    x0 = np.concatenate([poses[free].reshape(-1), points.reshape(-1)])
+    sol = least_squares(
+        fun, x0, jac_sparsity=A, method="trf", loss="huber", f_scale=huber_px,
+        x_scale="jac", max_nfev=max_nfev, xtol=1e-6, ftol=1e-6,
+    )  # fmt: skip
+    p, X = unpack(sol.x)
+    res = sol.fun.reshape(-1, 2)
+    return p, X, float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
+
+
+def pose_vec_to_T_wc(pose: np.ndarray) -> np.ndarray:
+    """(..., 6) [rotvec | t] of T_cw -> (..., 4, 4) T_wc (camera in world)."""
+    R_cw = exp_so3(pose[..., :3])
+    R_wc = np.swapaxes(R_cw, -1, -2)
+    T = np.zeros((*pose.shape[:-1], 4, 4))
+    T[..., :3, :3] = R_wc
+    T[..., :3, 3] = -np.einsum("...ij,...j->...i", R_wc, pose[..., 3:])
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def umeyama(
+    src: np.ndarray, dst: np.ndarray, with_scale: bool = True
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity (s, R, t) minimising ||dst - (s R src + t)||^2 over points (N, 3)."""
+    src, dst = np.asarray(src, float), np.asarray(dst, float)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
+        raise ShapeError(
+            f"src and dst must be equal (N>=3, 3) arrays, got {src.shape}, {dst.shape}"
+        )
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    cov = xd.T @ xs / len(src)
+    U, S, Vt = np.linalg.svd(cov)
+    D = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        D[2, 2] = -1
+    R = U @ D @ Vt
+    var = np.mean(np.sum(xs**2, axis=1))
+    s = float(np.trace(np.diag(S) @ D) / var) if with_scale and var > 0 else 1.0
+    return s, R, mu_d - s * R @ mu_s
+
+
+def absolute_trajectory_error(est: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """ATE of camera positions (N, 3) after similarity alignment: (RMS error in truth units,
+    RMS error as a fraction of the true path length)."""
+    ok = np.all(np.isfinite(est), axis=1) & np.all(np.isfinite(truth), axis=1)
+    s, R, t = umeyama(est[ok], truth[ok])
+    aligned = s * est[ok] @ R.T + t
+    rms = float(np.sqrt(np.mean(np.sum((aligned - truth[ok]) ** 2, axis=1))))
+    path = float(np.sum(np.linalg.norm(np.diff(truth[ok], axis=0), axis=1)))
+    return rms, rms / path if path > 0 else np.inf

@@ -1,0 +1,110 @@
+"""A textured synthetic room rendered by ray casting: images and depth with known camera poses.
+
+Test and benchmark input for the odometry (M_C1^Ct) and for surface gravity: every pixel's ray
+is intersected with a few textured rectangles (floor, walls, a table), nearest hit wins.
+Frames: world z up; camera OpenCV; T_world_cam poses (camera in world).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from videodex.geometry.intrinsics import Intrinsics
+
+
+@dataclasses.dataclass(frozen=True)
+class TexturedPlane:
+    """A rectangle origin + a * u_axis + b * v_axis, a in [0, size[0]], b in [0, size[1]] (m),
+    with a grey texture (H, W) uint8 stretched over it."""
+
+    origin: np.ndarray
+    u_axis: np.ndarray
+    v_axis: np.ndarray
+    size: tuple[float, float]
+    texture: np.ndarray
+
+    @property
+    def normal(self) -> np.ndarray:
+        n = np.cross(self.u_axis, self.v_axis)
+        return n / np.linalg.norm(n)
+
+
+def random_texture(rng: np.random.Generator, size: int = 512, cells: int = 48) -> np.ndarray:
+    """Random blocks plus fine noise: many distinct corners for ORB, no repetition."""
+    blocks = rng.integers(0, 256, size=(cells, cells), dtype=np.uint8)
+    img = cv2.resize(blocks, (size, size), interpolation=cv2.INTER_NEAREST).astype(np.float32)
+    fine = cv2.resize(rng.uniform(-40, 40, size=(size // 4, size // 4)).astype(np.float32),
+                      (size, size), interpolation=cv2.INTER_LINEAR)  # fmt: skip
+    for _ in range(60):
+        c = tuple(int(x) for x in rng.integers(0, size, 2))
+        cv2.circle(img, c, int(rng.integers(4, 20)), float(rng.integers(0, 256)), -1)
+    return np.clip(cv2.GaussianBlur(img + fine, (3, 3), 0), 0, 255).astype(np.uint8)
+
+
+def textured_room(rng: np.random.Generator, with_table: bool = True) -> list[TexturedPlane]:
+    """Floor (z = 0), four walls 3 m high around x in [-2, 4], y in [-3, 3], and a table top
+    (z = 0.75) in front of the origin."""
+
+    def plane(o, u, v, size):
+        return TexturedPlane(np.array(o, float), np.array(u, float), np.array(v, float), size,
+                             random_texture(rng))  # fmt: skip
+
+    planes = [
+        plane([-2, -3, 0], [1, 0, 0], [0, 1, 0], (6.0, 6.0)),  # floor
+        plane([4, -3, 0], [0, 1, 0], [0, 0, 1], (6.0, 3.0)),  # front wall
+        plane([-2, 3, 0], [1, 0, 0], [0, 0, 1], (6.0, 3.0)),  # left wall
+        plane([-2, -3, 0], [1, 0, 0], [0, 0, 1], (6.0, 3.0)),  # right wall
+        plane([-2, -3, 0], [0, 1, 0], [0, 0, 1], (6.0, 3.0)),  # back wall
+    ]
+    if with_table:
+        planes.append(plane([0.6, -0.8, 0.75], [1, 0, 0], [0, 1, 0], (1.0, 1.6)))
+    return planes
+
+
+def render(
+    planes: list[TexturedPlane], T_world_cam: np.ndarray, intrinsics: Intrinsics
+) -> tuple[np.ndarray, np.ndarray]:
+    """Grey image (H, W) uint8 and depth (H, W) m (0 where nothing is hit) of one camera."""
+    h, w = intrinsics.height, intrinsics.width
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    rays_c = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
+                       np.ones_like(u)], axis=-1)  # fmt: skip
+    R, c = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    rays = rays_c @ R.T
+    best_t = np.full((h, w), np.inf)
+    image = np.zeros((h, w), np.float32)
+    for pl in planes:
+        n = pl.normal
+        denom = rays @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((pl.origin - c) @ n) / denom
+        hit = c + t[..., None] * rays - pl.origin
+        a, b = hit @ pl.u_axis, hit @ pl.v_axis
+        ok = (t > 1e-3) & (a >= 0) & (a <= pl.size[0]) & (b >= 0) & (b <= pl.size[1]) & (t < best_t)
+        if not ok.any():
+            continue
+        th, tw = pl.texture.shape
+        mx = (a / pl.size[0] * (tw - 1)).astype(np.float32)
+        my = (b / pl.size[1] * (th - 1)).astype(np.float32)
+        mx[~ok], my[~ok] = -1, -1
+        tex = cv2.remap(pl.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        image[ok] = tex[ok]
+        best_t[ok] = t[ok]
+    depth = np.where(np.isfinite(best_t), best_t, 0.0)  # rays have z = 1: t is the depth
+    return image.astype(np.uint8), depth
+
+
+def draw_hand(image: np.ndarray, keypoints_2d: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Paint a textured blob over the convex hull of the hand keypoints (N, 2) px: a moving,
+    feature-rich distractor the odometry must mask out. Returns a new image."""
+    out = image.copy()
+    hull = cv2.convexHull(np.round(keypoints_2d).astype(np.int32))
+    mask = np.zeros(image.shape[:2], np.uint8)
+    cv2.fillConvexPoly(mask, hull, 255)
+    tex = rng.integers(60, 255, size=image.shape[:2], dtype=np.uint8)
+    tex = cv2.GaussianBlur(tex, (5, 5), 0)
+    out[mask > 0] = tex[mask > 0]
+    return out
