@@ -374,7 +374,7 @@ def test_random_init_is_deterministic_under_manual_seed() -> None:
 
 @pytest.mark.parametrize(
     ("name", "arch", "dim"),
-    [("resnet18", {}, 512), ("vgg16", {}, 512), ("vit", {}, 384), ("tiny", {}, 64)],
+    [("resnet18", {}, 512), ("vgg16", {}, 512), ("vit", {}, 384), ("tiny", {}, 192)],
 )
 @pytest.mark.parametrize("size", [96, 224])
 def test_output_shapes(name: str, arch: dict, dim: int, size: int) -> None:

@@ -47,7 +47,7 @@ class CountingImages:
 def test_compute_features_matches_a_direct_forward() -> None:
     enc, images = _tiny(), _images()
     feats = compute_features(enc, images, batch_size=2)
-    assert feats.shape == (5, 64) and feats.dtype == np.float32
+    assert feats.shape == (5, enc.out_dim) and feats.dtype == np.float32
     x = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255
     with torch.no_grad():
         expected = enc.eval()(x).numpy()
@@ -94,7 +94,7 @@ def test_channels_last_gives_the_same_features() -> None:
 
 def test_empty_and_bad_inputs() -> None:
     enc = _tiny()
-    assert compute_features(enc, np.zeros((0, 16, 16, 3), np.uint8)).shape == (0, 64)
+    assert compute_features(enc, np.zeros((0, 16, 16, 3), np.uint8)).shape == (0, enc.out_dim)
     with pytest.raises(FeatureError, match="uint8"):
         compute_features(enc, np.zeros((1, 16, 16, 3), np.float32))
     with pytest.raises(FeatureError, match=r"\(N, H, W, 3\)"):
@@ -184,7 +184,7 @@ def test_file_with_wrong_shape_is_recomputed(tmp_path: Path, caplog) -> None:
     cache._store(cache.path(key), key, desc, np.zeros((5, 3), np.float32))  # out_dim 3, not 64
     with caplog.at_level(logging.WARNING, logger="videodex.policy.features"):
         feats = cache.get_or_compute(enc, "d", fn)
-    assert fn.calls == 1 and feats.shape == (5, 64)
+    assert fn.calls == 1 and feats.shape == (5, 192)
     assert "shape (5, 3)" in caplog.text
 
 

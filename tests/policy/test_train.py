@@ -140,3 +140,14 @@ def test_baselines_train(tmp_path, datasets, method):
     assert PolicyPredictor.load(res.checkpoint, "cpu").predict_batch(
         np.zeros((2, 48, 48, 3), np.uint8), np.zeros((2, 22), np.float32)
     ).shape == (2, 200, 22)
+
+
+def test_checkpoint_errors_name_the_file(tmp_path):
+    with pytest.raises(checkpoint.CheckpointError, match="no such checkpoint"):
+        checkpoint.load(tmp_path / "none.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a torch file")
+    with pytest.raises(checkpoint.CheckpointError, match="junk.pt"):
+        checkpoint.load(tmp_path / "junk.pt")
+    torch.save({"format": "something-else"}, tmp_path / "other.pt")
+    with pytest.raises(checkpoint.CheckpointError, match="not a videodex policy"):
+        checkpoint.load(tmp_path / "other.pt")

@@ -12,7 +12,7 @@ import dataclasses
 import cv2
 import numpy as np
 
-from videodex.geometry.bundle import BundleProblem, bundle_adjust, reprojection_residuals
+from videodex.geometry.bundle import BundleProblem, bundle_adjust_schur, reprojection_residuals
 from videodex.geometry.intrinsics import Intrinsics
 from videodex.geometry.so3 import exp_so3, log_so3
 
@@ -97,10 +97,12 @@ def triangulate(
 
 def local_bundle_adjust(
     keyframes: list[Keyframe], points: PointMap, intrinsics: Intrinsics, window: int,
-    max_nfev: int, max_px: float,
+    iterations: int, max_px: float,
 ) -> float:  # fmt: skip
     """Refine the last `window` keyframes and the points they observe, in place. The two oldest
-    keyframes of the window are held fixed (gauge and scale). Observations left with residuals
+    keyframes of the window are held fixed (gauge and scale) - while the window still holds the
+    first keyframe, only that one is, and the scale is reset so the first baseline stays 1.
+    Observations left with residuals
     above 2 * max_px after the adjustment mark their point bad. Returns the RMS residual px."""
     kfs = keyframes[-window:]
     if len(kfs) < 3:
@@ -118,9 +120,15 @@ def local_bundle_adjust(
         return float("nan")
     uniq, local = np.unique(pt, return_inverse=True)
     fixed = np.zeros(len(kfs), bool)
-    fixed[:2] = True
+    anchored = len(keyframes) <= window  # the window still holds the first keyframe
+    fixed[: 1 if anchored else 2] = True
     prob = BundleProblem(np.stack([k.pose for k in kfs]), points.xyz[uniq], cam, local, uv, fixed)
-    poses, X, rms = bundle_adjust(prob, intrinsics, huber_px=max_px, max_nfev=max_nfev)
+    poses, X, rms = bundle_adjust_schur(prob, intrinsics, huber_px=max_px, iterations=iterations)
+    if anchored:  # gauge: keep the first baseline at length 1 (the paper's scale 1.0)
+        base = np.linalg.norm(camera_centre(poses[1]) - camera_centre(poses[0]))
+        if base > 1e-9:
+            poses[:, 3:] /= base
+            X = X / base
     for k, p in zip(kfs, poses, strict=True):
         k.pose = p
     points.xyz[uniq] = X

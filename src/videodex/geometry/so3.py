@@ -48,6 +48,7 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 
     Bar-Itzhack's method: the eigenvector of a symmetric 4x4 matrix built from R; accurate at
     every angle and, for a slightly non-orthogonal R, the quaternion of the nearest rotation.
+    Matrices containing NaN give NaN quaternions.
     """
     R = np.asarray(R, dtype=np.float64)
     check_shape("R", R, (3, 3))
@@ -67,8 +68,10 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
         )
         / 3.0
     )
-    _, vecs = np.linalg.eigh(k)
-    xyzw = vecs[..., -1]
+    finite = np.all(np.isfinite(k.reshape(len(k), -1)), axis=1)
+    xyzw = np.full((len(k), 4), np.nan)  # NaN matrices (failed frames) give NaN quaternions
+    if finite.any():
+        xyzw[finite] = np.linalg.eigh(k[finite])[1][..., -1]
     q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
     q *= np.where(q[:, :1] < 0, -1.0, 1.0)
     return q.reshape((*R.shape[:-2], 4))

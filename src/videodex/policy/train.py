@@ -113,8 +113,7 @@ def train(
     )
     model = TrajectoryPolicy(encoder, policy_cfg).to(device)
     if train_cfg.freeze_encoder:
-        for p in model.encoder.parameters():
-            p.requires_grad_(False)
+        model.encoder.freeze()  # no grads, and BatchNorm statistics stay put under model.train()
     identity = encoder.identity.to_dict()
 
     key = _resume_key(train_cfg, policy_cfg, datasets)
@@ -178,13 +177,13 @@ def train(
         if si < start_stage:
             continue
         params = [p for p in model.parameters() if p.requires_grad]
-        opt = torch.optim.Adam(params, lr=train_cfg.lr)
+        # fused Adam: one kernel over all parameters, 3-4x faster than the per-tensor loop on CPU
+        # (the NDP heads hold millions of weights: 512 x D x N for N = 300 basis functions).
+        opt = torch.optim.Adam(params, lr=train_cfg.lr, fused=True)
         step0 = start_step if si == start_stage else 0
         if si == start_stage and opt_state is not None:
             opt.load_state_dict(opt_state)
         model.train()
-        if train_cfg.freeze_encoder:
-            model.encoder.eval()
         running = list(start_running) if si == start_stage else []
         for step in range(step0, n_steps):
             loss = _step(model, opt, data, augment, train_cfg, policy_cfg, si, step, device)

@@ -128,7 +128,8 @@ def retarget(
 
         net = hand_network.resolve(network)
         q[hand.valid] = net.predict(hand.points[hand.valid])
-    e[hand.valid] = hand_energy.frame_energy(q[hand.valid], v_h, cfg, include_reg=False)
+    with hand_solver.torch_threads(1):
+        e[hand.valid] = hand_energy.frame_energy(q[hand.valid], v_h, cfg, include_reg=False)
     q = leap_hand.clip_to_limits(fill_invalid(q, hand.valid))
     return RetargetResult(q, hand.valid, e, robot, method)
 

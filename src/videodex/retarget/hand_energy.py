@@ -12,7 +12,7 @@ Human side: the wrist is the palm point, tips are keypoints 8, 12, 16, 4 of a `c
 
 Per frame, with r_i = v_i^h - c_i v_i^r(q):
 
-    E(q) = sum_i w_i rho(|r_i|) + lam_reg |q - q_rest|^2
+    E(q) = sum_i w_i rho(|r_i|) + lam_reg |q - q_rest|^2 + lam_c sum_f (q_DIP,f - k q_PIP,f)^2
     rho(n) = n^2 (n <= delta),  2 delta n - delta^2 (n > delta)      (Huber; paper's |.|^2 inside)
     w_i = 1 + (pinch_weight - 1) * sigmoid((pinch_distance - |v_i^h|) / pinch_width) for i = 4..6,
           w_i = 1 otherwise                                             (DexPilot-style pinching)
@@ -33,10 +33,14 @@ Defaults and why:
         linearly (the dex-retargeting LEAP setting).
     pinch: below about 3 cm between human thumb and finger tips (DexPilot's pinch threshold), the
         thumb-finger vector weighs up to 10x, so pinches are kept even when other vectors conflict.
-    lam_reg = 2e-6 m^2/rad^2 towards a relaxed pose: picks a natural posture along each finger's
-        redundant direction (4 joints, 3-D tip) without moving tips noticeably (1 mm ~ 1e-6 m^2).
-    lam_smooth = 2e-5 m^2/rad^2: a 0.1 rad step costs about as much as a 0.5 mm residual on one
-        vector, enough to remove detector jitter but not real motion.
+    lam_reg = 5e-6 m^2/rad^2 towards a relaxed pose, lam_c = 2e-5 m^2/rad^2 with k = 0.7 (the
+        human DIP flexes about 0.7 times the PIP): a posture prior for each finger's redundant
+        direction (4 joints, 3-D tip) and for the thumb's flat valleys. They are kept weak: on
+        exactly reachable targets they move tips by well under 1 mm in most poses (1 mm of
+        residual ~ 4e-7 m^2); stronger priors (2e-5 / 2e-4) gave smoother real-data poses but
+        cost the FK round trip several mm on arbitrary (non-human-like) robot poses.
+    lam_smooth = 5e-5 m^2/rad^2: a 0.1 rad step of one joint costs as much as about 0.7 mm of
+        residual on one vector: it removes jitter but not real motion.
 """
 
 from __future__ import annotations
@@ -93,10 +97,10 @@ class EnergyConfig:
     pinch_weight: float = 10.0
     pinch_distance: float = 0.03
     pinch_width: float = 0.005
-    reg_weight: float = 2e-6
+    reg_weight: float = 5e-6
     coupling_weight: float = 2e-5
     coupling_ratio: float = 0.7
-    smooth_weight: float = 2e-5
+    smooth_weight: float = 5e-5
     rest_q: tuple[float, ...] = tuple(REST_Q.tolist())
 
     def __post_init__(self) -> None:

@@ -17,8 +17,10 @@ Schedule (`SolverConfig`):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+from collections.abc import Iterator
 
 import numpy as np
 import torch
@@ -46,6 +48,21 @@ SEEDS = np.array(
 )
 
 
+@contextlib.contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run a block with n torch CPU threads (None: leave as is), restoring the setting after.
+
+    The solver's ops are small; with several threads torch spends more on synchronisation than
+    on arithmetic (10x slower on a busy 2-core machine), so it runs on one."""
+    old = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 class SolverError(ValueError):
     """Bad solver inputs (shapes, non-finite targets) or settings."""
 
@@ -56,7 +73,8 @@ class SolverConfig:
 
     independent_iters: int = 8
     coupled_iters: int = 4
-    damping: float = 1e-3  # initial LM damping, relative to diag(H)
+    damping: float = 0.1  # initial LM damping, relative to diag(H)
+    tol: float = 1e-4  # rad: a frame whose accepted step is smaller has converged
     step_limit: float = 0.6  # rad, per joint per iteration
     dtype: torch.dtype = torch.float32  # float64 gives the same poses (to ~1e-6 rad), slower
     propagate_rounds: int = 2  # neighbour warm-start rounds (see `_propagate`)
@@ -101,21 +119,30 @@ class _Problem:
             hp[pip, dip] -= lam * k
             hp[dip, pip] -= lam * k
         self.prior_hess = torch.as_tensor(hp, dtype=dtype)
+        # pair_sel[v, 16 a + b] = S[v, f(a)] S[v, f(b)] for joints a, b (f = finger of a joint)
+        st = SELECTION[:, 1:]
+        fingers = np.arange(leap_hand.DOF) // 4
+        pair = st[:, fingers][:, :, None] * st[:, fingers][:, None, :]
+        self.pair_sel = torch.as_tensor(pair.reshape(len(st), -1), dtype=dtype)
 
-    def linearize(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Residuals r (T, 10, 3) m, compact tip Jacobian (T, 3, 16) m/rad, E(q) (T,) m^2.
+    def linearize(self, q: Tensor, idx: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """Residuals r (T, 10, 3) m, compact tip Jacobian (T, 3, 16) m/rad, E(q) (T,) m^2, for
+        the frames `idx` (all when None; q then holds just those frames).
 
         The compact Jacobian's column 4f + i is d tip_f / d q_{4f + i} (each tip depends on its
         own finger only); the residual Jacobian is -c_v sum_f S[v, f] of it (S = SELECTION)."""
         tips, jc = leap_hand.fingertips_and_finger_jacobian(q)
         pts = torch.cat([self.palm.expand(q.shape[0], 1, 3), tips], dim=1)
-        r = self.v_h - self.c[:, None] * (self.sel @ pts)
+        v_h, w = (self.v_h, self.w) if idx is None else (self.v_h[idx], self.w[idx])
+        r = v_h - self.c[:, None] * (self.sel @ pts)
         n = torch.sqrt((r * r).sum(-1) + 1e-18)
-        e = (self.w * huber(n, self.cfg.huber_delta)).sum(-1)
+        e = (w * huber(n, self.cfg.huber_delta)).sum(-1)
         e = e + posture_prior(q, self.cfg)
         return r, jc.permute(0, 2, 1, 3).reshape(q.shape[0], 3, leap_hand.DOF), e
 
-    def normal_equations(self, q: Tensor, r: Tensor, jc: Tensor) -> tuple[Tensor, Tensor]:
+    def normal_equations(
+        self, q: Tensor, r: Tensor, jc: Tensor, idx: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
         """Gauss-Newton / IRLS system H (T, 16, 16), g (T, 16) of E at q (no smoothness).
 
         With omega_v the IRLS weights: H = sum_v omega_v c_v^2 (S_v J)^T (S_v J), which is the
@@ -123,13 +150,17 @@ class _Problem:
         g = -J^T S^T (omega c r)."""
         n = torch.linalg.vector_norm(r, dim=-1)
         delta = self.cfg.huber_delta
-        omega = self.w * torch.where(n <= delta, torch.ones_like(n), delta / n.clamp_min(1e-300))
+        w = self.w if idx is None else self.w[idx]
+        omega = w * torch.where(n <= delta, torch.ones_like(n), delta / n.clamp_min(1e-300))
         st = self.sel[:, 1:]  # (10, 4): vectors from the four tips (the palm is fixed)
-        m = st.T @ (omega[..., None] * (self.c**2)[:, None] * st)  # (T, 4, 4)
-        m = m.repeat_interleave(4, dim=1).repeat_interleave(4, dim=2)
-        hess = (jc.transpose(1, 2) @ jc) * m
-        u = st.T @ ((omega * self.c)[..., None] * r)  # (T, 4, 3)
-        grad = -(jc * u.repeat_interleave(4, dim=1).transpose(1, 2)).sum(1)
+        t = q.shape[0]
+        # M[f, g] = sum_v S[v, f] S[v, g] omega_v c_v^2, expanded to the 16 x 16 joint grid
+        m = ((omega * self.c**2) @ self.pair_sel).view(t, leap_hand.DOF, leap_hand.DOF)
+        hess = torch.bmm(jc.transpose(1, 2), jc) * m
+        # u[d, f] = sum_v S[v, f] omega_v c_v r_v[d]; g[4f + i] = -sum_d J[d, 4f + i] u[d, f]
+        wr = ((omega * self.c)[..., None] * r).transpose(1, 2).reshape(t * 3, -1)
+        u = (wr @ st).view(t, 3, 4).repeat_interleave(4, dim=-1)
+        grad = -(jc * u).sum(1)
         hess = hess + self.prior_hess
         grad = grad + self.cfg.reg_weight * (q - self.rest) + self.prior_grad_coupling(q)
         return hess, grad
@@ -160,40 +191,56 @@ def _neighbours(q: Tensor) -> tuple[Tensor, Tensor]:
     return nb_sum, cnt
 
 
-def _lm(
-    prob: _Problem, q: Tensor, iters: int, coupled: bool, damping: float, limit: float
-) -> Tensor:
-    """Projected LM iterations; the linearisation of an accepted trial point is reused."""
-    mu = torch.full((q.shape[0],), damping, dtype=q.dtype)
+def _lm(prob: _Problem, q: Tensor, iters: int, coupled: bool, solver: SolverConfig) -> Tensor:
+    """Projected LM iterations over all frames at once.
+
+    The linearisation of an accepted trial point is reused for the next step, and frames that
+    have converged (an accepted step below `solver.tol`, or damping grown past 1e4) drop out of
+    the batch, so later iterations only pay for the frames still moving."""
+    t = q.shape[0]
+    q = q.clone()
+    mu = torch.full((t,), solver.damping, dtype=q.dtype)
     eye = torch.eye(leap_hand.DOF, dtype=q.dtype)
-    coupled = coupled and q.shape[0] > 1 and prob.cfg.smooth_weight > 0
+    coupled = coupled and t > 1 and prob.cfg.smooth_weight > 0
     lam = prob.cfg.smooth_weight
     r, a, e = prob.linearize(q)
+    active = torch.ones(t, dtype=torch.bool)
     for _ in range(iters):
-        hess, grad = prob.normal_equations(q, r, a)
-        e_cur = e
+        idx = torch.nonzero(active)[:, 0]
+        if idx.numel() == 0:
+            break
+        qs, rs, as_, es, mus = q[idx], r[idx], a[idx], e[idx], mu[idx]
+        hess, grad = prob.normal_equations(qs, rs, as_, idx)
+        e_cur = es
         if coupled:
             nb_sum, nb_cnt = _neighbours(q)
+            nb_sum, nb_cnt = nb_sum[idx], nb_cnt[idx]
             hess = hess + lam * nb_cnt[:, None, None] * eye
-            grad = grad + lam * (nb_cnt[:, None] * q - nb_sum)
-            e_cur = e + lam * _smooth(q, nb_sum, nb_cnt)
-        # active set: joints at a bound that the gradient pushes further out are frozen
-        frozen = ((q <= prob.lo + 1e-12) & (grad > 0)) | ((q >= prob.hi - 1e-12) & (grad < 0))
-        free = (~frozen).to(q.dtype)
-        hess = hess * free[:, :, None] * free[:, None, :] + eye * (1 - free)[:, :, None]
-        grad = grad * free
+            grad = grad + lam * (nb_cnt[:, None] * qs - nb_sum)
+            e_cur = es + lam * _smooth(qs, nb_sum, nb_cnt)
+        # active set: joints at a bound that the gradient pushes further out are frozen (zero
+        # gradient and a stiff diagonal: their step is ~0, and the box clip makes it exact)
+        frozen = ((qs <= prob.lo + 1e-12) & (grad > 0)) | ((qs >= prob.hi - 1e-12) & (grad < 0))
+        grad = grad.masked_fill(frozen, 0.0)
         diag = torch.diagonal(hess, dim1=1, dim2=2)
-        chol, _ = torch.linalg.cholesky_ex(hess + torch.diag_embed(mu[:, None] * diag + 1e-12))
+        extra = mus[:, None] * diag + 1e-12 + frozen * (1e6 * diag.amax(-1, keepdim=True))
+        chol, _ = torch.linalg.cholesky_ex(hess + torch.diag_embed(extra))
         step = -torch.cholesky_solve(grad[..., None], chol)[..., 0]
-        q_try = torch.minimum(torch.maximum(q + step.clamp(-limit, limit), prob.lo), prob.hi)
-        r_try, a_try, e_try = prob.linearize(q_try)
+        q_try = torch.minimum(
+            torch.maximum(qs + step.clamp(-solver.step_limit, solver.step_limit), prob.lo), prob.hi
+        )
+        r_try, a_try, e_try = prob.linearize(q_try, idx)
         e_try_total = e_try + lam * _smooth(q_try, nb_sum, nb_cnt) if coupled else e_try
         better = e_try_total < e_cur
-        q = torch.where(better[:, None], q_try, q)
-        r = torch.where(better[:, None, None], r_try, r)
-        a = torch.where(better[:, None, None], a_try, a)
-        e = torch.where(better, e_try, e)
-        mu = torch.where(better, mu * 0.3, mu * 5.0).clamp(1e-9, 1e6)
+        q[idx] = torch.where(better[:, None], q_try, qs)
+        r[idx] = torch.where(better[:, None, None], r_try, rs)
+        a[idx] = torch.where(better[:, None, None], a_try, as_)
+        e[idx] = torch.where(better, e_try, es)
+        mus = torch.where(better, mus * 0.3, mus * 5.0).clamp(1e-9, 1e6)
+        mu[idx] = mus
+        moved = (q_try - qs).abs().amax(-1)
+        done = (better & (moved < solver.tol)) | (mus > 1e4)
+        active[idx[done]] = False
     return q
 
 
@@ -259,17 +306,12 @@ def solve(
         raise SolverError("v_h contains NaN or inf; drop or fill invalid frames first")
     t = vh.shape[0]
     prob = _Problem(vh, cfg, solver.dtype)
-    threads = torch.get_num_threads()
-    if solver.threads is not None:
-        torch.set_num_threads(solver.threads)
-    try:
+    with torch_threads(solver.threads):
         q = _solve(prob, solver, q_init, t)
-    finally:
-        torch.set_num_threads(threads)
-    # back to float64, clipped there (a float32 limit can lie just outside the float64 one)
-    q64 = leap_hand.clip_to_limits(q.to(torch.float64))
-    with torch.no_grad():
-        energy = frame_energy(q64, vh.to(torch.float64), cfg)
+        # back to float64, clipped there (a float32 limit can lie just outside the float64 one)
+        q64 = leap_hand.clip_to_limits(q.to(torch.float64))
+        with torch.no_grad():
+            energy = frame_energy(q64, vh.to(torch.float64), cfg)
     return SolveResult(q=q64.numpy().copy(), energy=energy.numpy().copy())
 
 
@@ -283,11 +325,11 @@ def _solve(prob: _Problem, solver: SolverConfig, q_init: np.ndarray | None, t: i
             q = torch.minimum(torch.maximum(q0, prob.lo), prob.hi)
         else:
             q = coarse_pass(prob)
-        q = _lm(prob, q, solver.independent_iters, False, solver.damping, solver.step_limit)
+        q = _lm(prob, q, solver.independent_iters, False, solver)
         if cfg.smooth_weight > 0 and t > 1:
             for _ in range(solver.propagate_rounds):
                 q = _propagate(prob, q, solver)
-            q = _lm(prob, q, solver.coupled_iters, True, solver.damping, solver.step_limit)
+            q = _lm(prob, q, solver.coupled_iters, True, solver)
     return q
 
 
@@ -304,7 +346,7 @@ def _propagate(prob: _Problem, q: Tensor, solver: SolverConfig) -> Tensor:
         return q
     sub = _Problem(prob.v_h[idx].repeat(2, 1, 1), prob.cfg, q.dtype)
     start = torch.cat([prev[idx], nxt[idx]])
-    cand = _lm(sub, start, solver.propagate_iters, False, solver.damping, solver.step_limit)
+    cand = _lm(sub, start, solver.propagate_iters, False, solver)
     cand = torch.cat([q[idx], cand]).reshape(3, idx.numel(), leap_hand.DOF)
     vh = prob.v_h[idx].expand(3, -1, -1, -1)
     e = frame_energy(cand, vh, prob.cfg, weights=prob.w[idx].expand(3, -1, -1))

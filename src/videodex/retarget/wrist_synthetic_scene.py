@@ -69,31 +69,34 @@ def render(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Grey image (H, W) uint8 and depth (H, W) m (0 where nothing is hit) of one camera."""
     h, w = intrinsics.height, intrinsics.width
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    rays_c = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
-                       np.ones_like(u)], axis=-1)  # fmt: skip
-    R, c = T_world_cam[:3, :3], T_world_cam[:3, 3]
-    rays = rays_c @ R.T
-    best_t = np.full((h, w), np.inf)
+    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+    R = T_world_cam[:3, :3].astype(np.float32)
+    c = T_world_cam[:3, 3].astype(np.float32)
+    xn = (u - np.float32(intrinsics.cx)) / np.float32(intrinsics.fx)
+    yn = (v - np.float32(intrinsics.cy)) / np.float32(intrinsics.fy)
+    rays = [R[k, 0] * xn + R[k, 1] * yn + R[k, 2] for k in range(3)]  # world ray, camera z = 1
+    best_t = np.full((h, w), np.inf, np.float32)
     image = np.zeros((h, w), np.float32)
     for pl in planes:
-        n = pl.normal
-        denom = rays @ n
+        n = pl.normal.astype(np.float32)
+        denom = rays[0] * n[0] + rays[1] * n[1] + rays[2] * n[2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((pl.origin - c) @ n) / denom
-        hit = c + t[..., None] * rays - pl.origin
-        a, b = hit @ pl.u_axis, hit @ pl.v_axis
+            t = np.float32((pl.origin - c) @ n) / denom
+        rel = [c[k] - np.float32(pl.origin[k]) for k in range(3)]
+        hit = [rel[k] + t * rays[k] for k in range(3)]
+        ua, va = pl.u_axis.astype(np.float32), pl.v_axis.astype(np.float32)
+        a = hit[0] * ua[0] + hit[1] * ua[1] + hit[2] * ua[2]
+        b = hit[0] * va[0] + hit[1] * va[1] + hit[2] * va[2]
         ok = (t > 1e-3) & (a >= 0) & (a <= pl.size[0]) & (b >= 0) & (b <= pl.size[1]) & (t < best_t)
         if not ok.any():
             continue
         th, tw = pl.texture.shape
-        mx = (a / pl.size[0] * (tw - 1)).astype(np.float32)
-        my = (b / pl.size[1] * (th - 1)).astype(np.float32)
-        mx[~ok], my[~ok] = -1, -1
+        mx = np.where(ok, a * np.float32((tw - 1) / pl.size[0]), -1).astype(np.float32)
+        my = np.where(ok, b * np.float32((th - 1) / pl.size[1]), -1).astype(np.float32)
         tex = cv2.remap(pl.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         image[ok] = tex[ok]
         best_t[ok] = t[ok]
-    depth = np.where(np.isfinite(best_t), best_t, 0.0)  # rays have z = 1: t is the depth
+    depth = np.where(np.isfinite(best_t), best_t, 0.0).astype(np.float64)  # z = 1: t is depth
     return image.astype(np.uint8), depth
 
 

@@ -166,29 +166,47 @@ def _mirror(p: Tensor, side: HandSide | str) -> Tensor:
     return p
 
 
+@functools.cache
+def _chain_constants(dtype: torch.dtype, device: torch.device) -> dict[str, object]:
+    """Per chain position k, contiguous (4, 3, m) right-hand factors for torch.bmm."""
+    c = _constants(dtype, device)
+    return {
+        "t": [c["t"][:, k, :, None].contiguous() for k in range(4)],
+        "b": [c["b"][:, k, :, None].contiguous() for k in range(4)],
+        "a": [[c[f"a{i}"][:, k].contiguous() for i in range(3)] for k in range(4)],
+        "tip": c["tip_p"][..., None].contiguous(),
+        "to_chain": torch.as_tensor(_CHAIN_FLAT, device=device),
+        "to_api": torch.as_tensor(_API_TO_CHAIN, device=device),
+    }
+
+
 def _chain(q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """(..., 16) -> joint positions (..., 4, 4, 3), world axes (..., 4, 4, 3), tips (..., 4, 3).
 
-    Finger-major layout: per chain position k, one batched matmul of the current rotations
-    (4, B*3, 3) with the finger's constant (3, 11) block [A0 | A1 | A2 | t | b] gives R A0,
-    R A1, R A2 (combined with sin / versine of q into the next rotation), R t (the joint's
-    offset) and R b (its axis), all with a large inner batch, which is what CPUs are fast at.
+    Finger-major layout: the rotations of all frames of a finger are stacked row-wise as
+    (4, B*3, 3), so each product with a constant matrix is one large batched matmul (fast on a
+    CPU), and every intermediate stays contiguous (strided, broadcast elementwise ops cost ~5x).
     """
     c = _constants(q.dtype, q.device)
+    k_ = _chain_constants(q.dtype, q.device)
     batch = q.shape[:-1]
     n = int(np.prod(batch)) if batch else 1
-    qf = q.reshape(n, DOF)[:, _CHAIN_FLAT].reshape(n, 4, 4).permute(1, 2, 0)  # (4, 4, B)
-    s, vers = torch.sin(qf)[..., None, None], (1 - torch.cos(qf))[..., None, None]
-    r = c["palm_r"].expand(4, n, 3, 3)
+    qf = torch.index_select(q.reshape(n, DOF), 1, k_["to_chain"])
+    qf = qf.reshape(n, 4, 4).permute(1, 2, 0)  # (4, 4, B)
+    s = torch.sin(qf).repeat_interleave(3, dim=-1)[..., None]  # (4, 4, B*3, 1)
+    vers = (1 - torch.cos(qf)).repeat_interleave(3, dim=-1)[..., None]
+    r = c["palm_r"].expand(4, n, 3, 3).reshape(4, n * 3, 3)
     p = c["palm_p"].expand(4, n, 3)
     pos, axes = [], []
     for k in range(4):
-        x = (r.reshape(4, n * 3, 3) @ c["block"][:, k]).reshape(4, n, 3, 11)
-        p = p + x[..., 9]
+        p = p + torch.bmm(r, k_["t"][k]).view(4, n, 3)
         pos.append(p)
-        axes.append(x[..., 10])
-        r = x[..., 0:3] + s[:, k] * x[..., 3:6] + vers[:, k] * x[..., 6:9]
-    tips = p + (r.reshape(4, n * 3, 3) @ c["tip_p"][..., None]).reshape(4, n, 3)
+        axes.append(torch.bmm(r, k_["b"][k]).view(4, n, 3))
+        a0, a1, a2 = k_["a"][k]
+        r = torch.addcmul(
+            torch.addcmul(torch.bmm(r, a0), s[:, k], torch.bmm(r, a1)), vers[:, k], torch.bmm(r, a2)
+        )
+    tips = p + torch.bmm(r, k_["tip"]).view(4, n, 3)
 
     def out(x: Tensor) -> Tensor:  # (4, [4,] B, 3) -> (..., 4, [4,] 3)
         return x.movedim(-2, 0).reshape(*batch, *x.shape[:-2], 3)
@@ -234,7 +252,8 @@ def fingertips_and_finger_jacobian(
     t, is_np = _as_tensor(q)
     pos, axes, tips = _chain(t)
     cols = torch.linalg.cross(axes, tips[..., None, :] - pos, dim=-1)  # (..., 4, k, 3) chain order
-    cols = cols.reshape(*t.shape[:-1], DOF, 3)[..., _API_TO_CHAIN, :]  # API order
+    order = _chain_constants(t.dtype, t.device)["to_api"]
+    cols = torch.index_select(cols.reshape(-1, DOF, 3), 1, order)  # API order
     jac = cols.reshape(*t.shape[:-1], 4, 4, 3).transpose(-1, -2)
     return _out(tips, is_np), _out(jac, is_np)
 

@@ -1,25 +1,29 @@
 """A tiny CNN for fast tests and smoke runs (a few ms per 32-image batch at 96 px on CPU).
 
-Four 3x3 stride-2 convolutions with ReLU, widths (w, 2w, 4w, 4w), then a global average pool:
-out_dim = 4 * width (64 for the default width 16). Not a visual prior: always random init or our
-own ("videodex") checkpoints.
+Four 3x3 stride-2 convolutions with ReLU, widths (w, 2w, 4w, 4w), read out two ways: a global
+average pool (what is there, 4w values) and a spatial softmax (where it is: the expected image
+coordinates of each channel's activation, 2 x 4w values in [-1, 1], as in deep spatial
+autoencoders). out_dim = 12 * width (192 for the default width 16). A plain average pool throws
+away where things are, which a reaching policy needs. Not a visual prior: always random init or
+our own ("videodex") checkpoints.
 """
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor, nn
 
 from videodex.policy.encoders.base import Encoder, EncoderName, UnknownEncoderError
 
 
 class TinyEncoder(Encoder):
-    """(B, 3, H, W) -> (B, 4 * width)."""
+    """(B, 3, H, W) -> (B, 12 * width)."""
 
     def __init__(self, width: int = 16) -> None:
         if not isinstance(width, int) or width < 1:
             raise UnknownEncoderError(f"tiny encoder width must be a positive int, got {width!r}")
         arch = {} if width == 16 else {"width": width}
-        super().__init__(EncoderName.TINY, out_dim=4 * width, arch=arch)
+        super().__init__(EncoderName.TINY, out_dim=12 * width, arch=arch)
         widths = (width, 2 * width, 4 * width, 4 * width)
         layers: list[nn.Module] = []
         c_in = 3
@@ -30,4 +34,11 @@ class TinyEncoder(Encoder):
 
     def forward_features(self, x: Tensor) -> Tensor:
         """(B, 3, H, W) normalised -> (B, out_dim)."""
-        return self.features(x).mean(dim=(2, 3))
+        f = self.features(x)
+        b, c, h, w = f.shape
+        attn = torch.softmax(f.flatten(2), dim=2).view(b, c, h, w)
+        ys = torch.linspace(-1, 1, h, device=f.device, dtype=f.dtype)
+        xs = torch.linspace(-1, 1, w, device=f.device, dtype=f.dtype)
+        ex = (attn.sum(2) * xs).sum(2)
+        ey = (attn.sum(3) * ys).sum(2)
+        return torch.cat([f.mean(dim=(2, 3)), ex, ey], dim=1)

@@ -1,0 +1,63 @@
+"""`videodex …`: the command line. Thin: parse, call a library function, print.
+
+One module per stage registers its commands here; a stage that is not built yet is listed with
+the issue that brings it, so `videodex --help` shows the whole pipeline.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated
+
+import typer
+
+from videodex.cli import data, learn
+from videodex.cli.common import fail
+
+app = typer.Typer(
+    help="VideoDex: human videos -> robot trajectories -> NDP action prior -> robot policy.",
+    no_args_is_help=True,
+    pretty_exceptions_show_locals=False,
+)
+sim_app = typer.Typer(
+    help="(coming: issue 5) MuJoCo world: collect demos, evaluate policies.", no_args_is_help=True
+)
+app.add_typer(data.data_app, name="data")
+app.add_typer(sim_app, name="sim")
+for _cmd in (learn.train, learn.predict, learn.demo):
+    app.command()(_cmd)
+
+
+@app.callback()
+def _main(verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False) -> None:
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+
+
+# ------------------------------------------------------------------ stages still to come
+def _coming(name: str, issue: int):
+    def cmd() -> None:
+        fail(f"`videodex {name}` is not built yet (issue {issue})")
+
+    cmd.__doc__ = f"(coming: issue {issue})"
+    return cmd
+
+
+for _name, _issue, _help in [
+    ("clips", 7, "EPIC-KITCHENS segments for a task"),
+    ("detect", 7, "hand keypoints of a video"),
+    ("retarget", 7, "videos + annotations -> robot trajectories"),
+    ("retarget-hand", 3, "human hand keypoints -> LEAP joints / gripper"),
+    ("synth", 6, "render synthetic egocentric human videos with ground truth"),
+    ("experiment", 8, "the paper's tables and figures"),
+    ("deploy", 9, "run a policy on the xArm6 + LEAP hand"),
+]:
+    app.command(_name, help=f"(coming: issue {_issue}) {_help}")(_coming(_name, _issue))
+for _name, _help in [("collect", "scripted demos into a dataset"), ("eval", "success rates")]:
+    sim_app.command(_name, help=f"(coming: issue 5) {_help}")(_coming(f"sim {_name}", 5))
+
+
+def main() -> None:
+    app()
