@@ -65,21 +65,22 @@ def test_resume_is_exact(tmp_path, datasets, freeze):
     assert (tmp_path / "a" / "report.md").exists() and (tmp_path / "a" / "loss.png").exists()
 
 
-def test_training_reduces_loss_and_predictor_roundtrips(tmp_path, datasets):
+def test_training_reduces_error_and_predictor_roundtrips(tmp_path, datasets):
     _, robot = datasets
     cfg = _tcfg(method=Method.BC_NDP, pretrain_steps=0, finetune_steps=60, augment=False)
+    early = train(cfg, PCFG, tmp_path / "early", finetune=robot, stop_after=1, progress=False)
     res = train(cfg, PCFG, tmp_path / "r", finetune=robot, progress=False)
-    import csv
-
-    losses = [float(r["loss"]) for r in csv.DictReader(open(tmp_path / "r" / "metrics.csv"))]
-    assert losses[-1] < 0.6 * losses[0]
+    # seed 0: the very episodes toy.generate(seed=0) wrote as training demos (of which 12 exist)
+    kw = dict(split="train", n=12, size=48, seed=0)
+    err0 = toy.evaluate(PolicyPredictor.load(early.checkpoint, "cpu"), **kw).mean_l1
+    err1 = toy.evaluate(PolicyPredictor.load(res.checkpoint, "cpu"), **kw).mean_l1
+    assert err1 < 0.75 * err0, (err0, err1)
     blob = checkpoint.load(res.checkpoint)
     assert blob["policy_config"] == PCFG and blob["train_config"] == cfg
     assert blob["encoder_identity"]["name"] == "tiny"
     pred = PolicyPredictor.load(res.checkpoint, "cpu")
-    t, _ = toy.make_episode(
-        1, source=Source.ROBOT, split="train", embodiment=Embodiment.LEAP, size=48
-    )
+    t, _ = toy.make_episode(1, source=Source.ROBOT, split="train", embodiment=Embodiment.LEAP,
+                            size=48)
     out = pred.predict(t.image, t.initial_state)
     assert out.shape == (200, 22)
     np.testing.assert_allclose(out[0], t.initial_state, atol=1e-4)  # NDP starts where the robot is
@@ -146,7 +147,7 @@ def test_checkpoint_errors_name_the_file(tmp_path):
     with pytest.raises(checkpoint.CheckpointError, match="no such checkpoint"):
         checkpoint.load(tmp_path / "none.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
-    with pytest.raises(checkpoint.CheckpointError, match="junk.pt"):
+    with pytest.raises(checkpoint.CheckpointError, match=r"junk\.pt"):
         checkpoint.load(tmp_path / "junk.pt")
     torch.save({"format": "something-else"}, tmp_path / "other.pt")
     with pytest.raises(checkpoint.CheckpointError, match="not a videodex policy"):

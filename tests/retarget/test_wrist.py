@@ -143,3 +143,48 @@ def test_too_many_failed_frames_raise_and_tracking_loss_counts():
     track[5:8] = np.nan  # odometry lost the camera for three frames
     res = retarget_wrist(clip.keypoints_2d, clip.hand, CAM, true_gravity(clip), clip.times, track)
     assert res.diagnostics["failed_frames"] == [5, 6, 7] and np.isfinite(res.wrist).all()
+
+
+@pytest.mark.slow
+def test_full_chain_from_rendered_video():
+    """Rendered room + painted hand -> odometry (hand masked) + surface gravity + PnP ->
+    robot wrist trajectory, against the truth. Odometry scale is fixed from the truth here
+    (an oracle for the paper's unknown scale) so the composed error measures the geometry."""
+    from videodex.geometry.bundle import umeyama
+    from videodex.retarget.wrist import retarget_wrist_from_video, track_camera
+    from videodex.retarget.wrist_synthetic_scene import render_clip, textured_room
+
+    cam = gopro_default(480, 270)
+    rng = np.random.default_rng(0)
+    clip = make_clip(rng, cam, n_frames=60, camera_motion=0.1)
+    frames, depth0 = render_clip(textured_room(rng), clip.T_world_cam, cam, clip.keypoints_2d, rng)
+    gravity = estimate_gravity("surface", depth=depth0, intrinsics=cam, rng=rng)
+    assert np.degrees(np.arccos(gravity.up_camera @ clip.up_camera1)) < 0.5
+    T_c1_ct, odo = track_camera(frames, cam, clip.keypoints_2d)
+    assert odo.tracked.all()
+    s, _, _ = umeyama(T_c1_ct[:, :3, 3], clip.T_c1_ct[:, :3, 3])
+    config = WristConfig(odometry_scale=s, cutoff_hz=None)
+    res = retarget_wrist_from_video(
+        frames, clip.keypoints_2d, clip.hand, cam, gravity, clip.times, config=config
+    )
+    truth = truth_in_robot(clip, config)
+    pos = np.linalg.norm(res.wrist[:, :3] - truth[:, :3], axis=1)
+    rot = np.degrees(so3.angle_between(so3.exp_so3(res.wrist[:, 3:]), so3.exp_so3(truth[:, 3:])))
+    assert pos.mean() < 0.01 and rot.mean() < 3.0
+    assert res.diagnostics["tracking"]["tracked_fraction"] == 1.0
+    # with the paper's scale 1.0 the camera's translation is in odometry units: larger error
+    res1 = retarget_wrist_from_video(
+        frames, clip.keypoints_2d, clip.hand, cam, gravity, clip.times,
+        config=WristConfig(cutoff_hz=None),
+    )  # fmt: skip
+    pos1 = np.linalg.norm(res1.wrist[:, :3] - truth[:, :3], axis=1)
+    assert pos1.mean() > pos.mean()
+
+
+def test_track_camera_requires_tracking_at_the_action_start():
+    from videodex.retarget.wrist import track_camera
+
+    cam = gopro_default(160, 90)
+    blank = [np.full((90, 160), 128, np.uint8)] * 3
+    with pytest.raises(WristRetargetError, match="not tracked at the action start"):
+        track_camera(blank, cam, action_start=1)

@@ -36,6 +36,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from videodex.data.atomic import atomic_write_bytes, atomic_write_json
 from videodex.data.stats import NormStats, compute_stats
 from videodex.data.trajectory import Embodiment, Source, Task, Trajectory
 
@@ -84,19 +85,6 @@ class DatasetInfo:
             tuple(int(v) for v in d["image_shape"]),  # type: ignore[arg-type]
             int(d.get("format_version", FORMAT_VERSION)),
         )
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def _atomic_write_json(path: Path, obj: Any) -> None:
-    _atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
 class TrajectoryStore:
@@ -233,7 +221,7 @@ class TrajectoryStore:
             raise DatasetError(f"{self.root}: empty dataset has no statistics")
         actions = np.concatenate([self.arrays("wrist"), self.arrays("hand")], axis=2)
         stats = compute_stats(actions, self.arrays("state"))
-        _atomic_write_json(path, {**stats.to_dict(), "fingerprint": key})
+        atomic_write_json(path, {**stats.to_dict(), "fingerprint": key})
         return stats
 
     # ---------------------------------------------------------------- writing
@@ -245,7 +233,7 @@ class TrajectoryStore:
         info = DatasetInfo(traj.embodiment, traj.n_steps, tuple(traj.image.shape))  # type: ignore[arg-type]
         if self.info is None:
             self.info = info
-            _atomic_write_json(self.root / "dataset.json", info.to_dict())
+            atomic_write_json(self.root / "dataset.json", info.to_dict())
         elif (info.embodiment, info.n_steps, info.image_shape) != (
             self.info.embodiment,
             self.info.n_steps,
@@ -299,7 +287,7 @@ class TrajectoryStore:
             new["provenance"].append(json.dumps(prov, sort_keys=True, default=_json_default))
         sink = pa.BufferOutputStream()
         pq.write_table(pa.table(new, schema=_INDEX_SCHEMA), sink)
-        _atomic_write_bytes(self.root / "index.parquet", sink.getvalue().to_pybytes())
+        atomic_write_bytes(self.root / "index.parquet", sink.getvalue().to_pybytes())
         self._index = new
         self._ids.update(e for e, _ in self._buffer)
         self._buffer.clear()

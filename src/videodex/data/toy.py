@@ -167,6 +167,11 @@ def make_episode(
     return traj, scene
 
 
+def first_eval_seed(split: str, seed: int = 1000) -> int:
+    """The seed of the first episode `evaluate` scores on `split` (for plots of the same episode)."""
+    return next(_seeds(seed, Source.ROBOT, split, 1))
+
+
 def _seeds(seed: int, source: Source, split: str, n: int) -> Iterator[int]:
     base = {"human": 1, "robot": 2, "generated": 3}[source.value] * 10_000_000
     base += (0 if split == "train" else 5_000_000) + seed * 100_000

@@ -16,6 +16,7 @@ from pathlib import Path
 from videodex.data import toy
 from videodex.data.trajectory import Embodiment, Source
 from videodex.policy.config import METHODS, Method, PolicyConfig, TrainConfig
+from videodex.policy.plots import plot_trajectory
 from videodex.policy.predictor import PolicyPredictor
 from videodex.policy.train import train
 
@@ -76,7 +77,20 @@ def run_toy_demo(
             split: toy.evaluate(pred, split=split, n=cfg.eval_episodes).to_dict()
             for split in ("train", "test")
         }
+        ep, _ = toy.make_episode(
+            toy.first_eval_seed("test"),
+            source=Source.ROBOT,
+            split="test",
+            embodiment=Embodiment.LEAP,
+        )
+        plot_trajectory(
+            pred.predict(ep.image, ep.initial_state),
+            out / f"traj_{m.value}.png",
+            title=f"{m.value} on a test episode (dashed: expert)",
+            reference=ep.actions,
+        )
     table = format_table(results)
+    plot_success(results, out / "success.png")
     print(table)
     elapsed = time.perf_counter() - t0
     report = [
@@ -112,3 +126,34 @@ def format_table(results: dict[str, dict]) -> str:
                 f"{100 * r['final_xy_error_m']:.1f} |"
             )
     return "\n".join(lines)
+
+
+def plot_success(results: dict[str, dict], path: Path) -> None:
+    """Bar chart of success rates with their Wilson 95 % intervals, per method and split."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    methods = list(results)
+    fig, ax = plt.subplots(figsize=(5, 3))
+    for k, split in enumerate(("train", "test")):
+        rates = np.array([results[m][split]["success_rate"] for m in methods])
+        ci = np.array([results[m][split]["ci95"] for m in methods])
+        x = np.arange(len(methods)) + 0.38 * (k - 0.5)
+        ax.bar(
+            x,
+            rates,
+            width=0.36,
+            label=f"{split} objects",
+            yerr=[rates - ci[:, 0], ci[:, 1] - rates],
+            capsize=3,
+        )
+    ax.set_xticks(np.arange(len(methods)), methods)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("success rate")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

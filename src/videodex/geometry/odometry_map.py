@@ -35,32 +35,30 @@ def camera_centre(pose: np.ndarray) -> np.ndarray:
 
 @dataclasses.dataclass
 class Keyframe:
-    """frame: index in the clip; pose: (6,) T_cw; uv: (K, 2) keypoints px; desc: (K, 32) ORB;
-    point_id: (K,) map point of each keypoint or -1."""
+    """frame: index in the clip; pose: (6,) T_cw; uv: (K, 2) tracked feature positions px;
+    track_id: (K,) the feature tracks they belong to; point_id: (K,) map point or -1."""
 
     frame: int
     pose: np.ndarray
     uv: np.ndarray
-    desc: np.ndarray
+    track_id: np.ndarray
     point_id: np.ndarray
 
 
 class PointMap:
-    """Growing arrays of map points: position (M, 3), descriptor (M, 32), good flag (M,)."""
+    """Growing arrays of map points: position (M, 3) and a good flag (M,)."""
 
     def __init__(self) -> None:
         self.xyz = np.zeros((0, 3))
-        self.desc = np.zeros((0, 32), np.uint8)
         self.good = np.zeros(0, bool)
 
     def __len__(self) -> int:
         return len(self.xyz)
 
-    def add(self, xyz: np.ndarray, desc: np.ndarray) -> np.ndarray:
-        """Append points (N, 3) with descriptors (N, 32); returns their ids (N,)."""
+    def add(self, xyz: np.ndarray) -> np.ndarray:
+        """Append points (N, 3); returns their ids (N,)."""
         ids = np.arange(len(self.xyz), len(self.xyz) + len(xyz))
         self.xyz = np.concatenate([self.xyz, xyz])
-        self.desc = np.concatenate([self.desc, desc])
         self.good = np.concatenate([self.good, np.ones(len(xyz), bool)])
         return ids
 

@@ -6,13 +6,12 @@ Only plain types and tensors are stored, so `torch.load(weights_only=True)` read
 
 from __future__ import annotations
 
-import os
-import uuid
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from videodex.data.atomic import atomic_open
 from videodex.data.stats import NormStats
 from videodex.policy.config import PolicyConfig, TrainConfig, from_dict, to_dict
 
@@ -47,9 +46,8 @@ def save(
         "model": model.state_dict(),
         **(extra or {}),
     }
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
+    with atomic_open(path) as f:
+        torch.save(blob, f)
     return path
 
 

@@ -14,8 +14,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
-import tempfile
 import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -24,6 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from videodex.data.atomic import atomic_open
 from videodex.policy.encoders import Encoder
 
 log = logging.getLogger(__name__)
@@ -224,13 +223,5 @@ class FeatureCache:
     def _store(self, path: Path, key: str, desc: dict, features: np.ndarray) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
         meta = json.dumps({"key": key, "n": int(features.shape[0]), **desc}, sort_keys=True)
-        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=f".{key}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, features=features, meta=np.array(meta))
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_open(path) as f:
+            np.savez(f, features=features, meta=np.array(meta))

@@ -11,13 +11,12 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
-import uuid
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from videodex.data.atomic import atomic_open
 from videodex.data.stats import NormStats
 from videodex.data.store import TrajectoryStore
 from videodex.policy.augment import build_augment, to_float
@@ -102,8 +101,6 @@ def cached_views(cache_dir: Path, key: dict, compute) -> torch.Tensor:
         except Exception as e:  # a damaged cache file is recomputed, never trusted
             log.warning("features: ignoring unreadable cache %s (%s)", path, e)
     feats = compute()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    torch.save({"key": key, "features": feats}, tmp)
-    os.replace(tmp, path)
+    with atomic_open(path) as f:
+        torch.save({"key": key, "features": feats}, f)
     return feats

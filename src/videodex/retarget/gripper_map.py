@@ -89,4 +89,4 @@ def apply_hysteresis(raw: np.ndarray, cfg: GripperMapConfig | None = None) -> np
     for t, v in enumerate(s):
         y = min(max(y, v - h), v + h)
         out[t] = min(max(y, 0.0), 1.0)
-    return out
+    return np.where(out < 1e-12, 0.0, np.where(out > 1 - 1e-12, 1.0, out))  # exact ends

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from videodex.retarget.hand_energy import EnergyConfig
-from videodex.retarget.human_hand import REFERENCE_HAND_SIZE
+from videodex.retarget.human_hand import REFERENCE_HAND_SIZE, canonicalize
 from videodex.robots import leap_hand
 
 # Median canonical positions (m) of the real hand in hand_video: thumb CMC and the four MCPs.
@@ -134,6 +134,9 @@ def sample_hands(n: int, rng: np.random.Generator, pinch_share: float = 0.2) -> 
         hands.append(keep)
         got += len(keep)
     out = np.concatenate(hands)
+    # the skeleton is only approximately in the hand frame (the MCP arc is not planar):
+    # re-express it there exactly, at exactly the reference size
+    out = canonicalize(out).points
     return out[rng.permutation(len(out))]
 
 

@@ -71,20 +71,23 @@ class SolverError(ValueError):
 class SolverConfig:
     """Iteration counts and Levenberg-Marquardt settings."""
 
-    independent_iters: int = 8
+    independent_iters: int = 6
     coupled_iters: int = 4
     damping: float = 0.1  # initial LM damping, relative to diag(H)
     tol: float = 1e-4  # rad: a frame whose accepted step is smaller has converged
+    starts: int = 1  # grid starts per finger (> 1: multi-start, costs ~starts x more)
     step_limit: float = 0.6  # rad, per joint per iteration
     dtype: torch.dtype = torch.float32  # float64 gives the same poses (to ~1e-6 rad), slower
     propagate_rounds: int = 2  # neighbour warm-start rounds (see `_propagate`)
-    propagate_iters: int = 4
+    propagate_iters: int = 3
     jump: float = 0.3  # rad: frames jumping more than this from a neighbour are re-tried
     threads: int | None = 1  # torch threads while solving (tiny ops: more threads only cost)
 
     def __post_init__(self) -> None:
         if self.independent_iters < 0 or self.coupled_iters < 0:
             raise SolverError("iteration counts must be >= 0")
+        if self.starts < 1:
+            raise SolverError(f"starts must be >= 1, got {self.starts}")
         if self.damping <= 0 or self.step_limit <= 0:
             raise SolverError("damping and step_limit must be > 0")
 
@@ -102,11 +105,15 @@ class _Problem:
 
     def __init__(self, v_h: Tensor, cfg: EnergyConfig, dtype: torch.dtype) -> None:
         self.v_h = v_h
+        self.v_t = v_h.transpose(1, 2).contiguous()  # (T, 3, 10)
         self.cfg = cfg
         self.w = vector_weights(v_h, cfg)
         self.c = torch.as_tensor(cfg.scales, dtype=dtype)
         self.palm = torch.as_tensor(cfg.robot_palm, dtype=dtype)
         self.sel = torch.as_tensor(SELECTION, dtype=dtype)
+        # robot vectors = S @ [palm; tips]; scaled by c: (3, 10) palm part and (4, 10) tip map
+        self.cs_palm = (self.c * self.sel[:, 0])[None, :] * self.palm[:, None]
+        self.cs_tips = (self.c[:, None] * self.sel[:, 1:]).T.contiguous()
         self.rest = torch.as_tensor(cfg.rest_q, dtype=dtype)
         self.lo = torch.as_tensor(leap_hand.LOWER, dtype=dtype)
         self.hi = torch.as_tensor(leap_hand.UPPER, dtype=dtype)
@@ -126,19 +133,20 @@ class _Problem:
         self.pair_sel = torch.as_tensor(pair.reshape(len(st), -1), dtype=dtype)
 
     def linearize(self, q: Tensor, idx: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
-        """Residuals r (T, 10, 3) m, compact tip Jacobian (T, 3, 16) m/rad, E(q) (T,) m^2, for
-        the frames `idx` (all when None; q then holds just those frames).
+        """Residuals r (T, 3, 10) m (transposed: xyz first), stacked tip Jacobian J (T, 3, 16)
+        m/rad and E(q) (T,) m^2, for the frames `idx` (all when None; q holds just those).
 
-        The compact Jacobian's column 4f + i is d tip_f / d q_{4f + i} (each tip depends on its
-        own finger only); the residual Jacobian is -c_v sum_f S[v, f] of it (S = SELECTION)."""
-        tips, jc = leap_hand.fingertips_and_finger_jacobian(q)
-        pts = torch.cat([self.palm.expand(q.shape[0], 1, 3), tips], dim=1)
-        v_h, w = (self.v_h, self.w) if idx is None else (self.v_h[idx], self.w[idx])
-        r = v_h - self.c[:, None] * (self.sel @ pts)
-        n = torch.sqrt((r * r).sum(-1) + 1e-18)
+        J's column j is d tip_{j // 4} / d q_j (each tip depends on its own finger only); the
+        residual Jacobian is -c_v sum_f S[v, f] J_f (S = SELECTION)."""
+        t = q.shape[0]
+        tips, jac = leap_hand.fingertips_and_stacked_jacobian(q)
+        v_t, w = (self.v_t, self.w) if idx is None else (self.v_t[idx], self.w[idx])
+        robot = (tips.transpose(1, 2).reshape(t * 3, 4) @ self.cs_tips).view(t, 3, -1)
+        r = v_t - self.cs_palm - robot
+        n = torch.sqrt((r * r).sum(1) + 1e-18)
         e = (w * huber(n, self.cfg.huber_delta)).sum(-1)
         e = e + posture_prior(q, self.cfg)
-        return r, jc.permute(0, 2, 1, 3).reshape(q.shape[0], 3, leap_hand.DOF), e
+        return r, jac, e
 
     def normal_equations(
         self, q: Tensor, r: Tensor, jc: Tensor, idx: Tensor | None = None
@@ -148,7 +156,7 @@ class _Problem:
         With omega_v the IRLS weights: H = sum_v omega_v c_v^2 (S_v J)^T (S_v J), which is the
         tip Gram matrix J^T J scaled blockwise by M = S^T diag(omega c^2) S (4 x 4 per frame);
         g = -J^T S^T (omega c r)."""
-        n = torch.linalg.vector_norm(r, dim=-1)
+        n = torch.linalg.vector_norm(r, dim=1)
         delta = self.cfg.huber_delta
         w = self.w if idx is None else self.w[idx]
         omega = w * torch.where(n <= delta, torch.ones_like(n), delta / n.clamp_min(1e-300))
@@ -158,7 +166,7 @@ class _Problem:
         m = ((omega * self.c**2) @ self.pair_sel).view(t, leap_hand.DOF, leap_hand.DOF)
         hess = torch.bmm(jc.transpose(1, 2), jc) * m
         # u[d, f] = sum_v S[v, f] omega_v c_v r_v[d]; g[4f + i] = -sum_d J[d, 4f + i] u[d, f]
-        wr = ((omega * self.c)[..., None] * r).transpose(1, 2).reshape(t * 3, -1)
+        wr = ((omega * self.c)[:, None, :] * r).view(t * 3, -1)
         u = (wr @ st).view(t, 3, 4).repeat_interleave(4, dim=-1)
         grad = -(jc * u).sum(1)
         hess = hess + self.prior_hess
@@ -209,12 +217,17 @@ def _lm(prob: _Problem, q: Tensor, iters: int, coupled: bool, solver: SolverConf
         idx = torch.nonzero(active)[:, 0]
         if idx.numel() == 0:
             break
-        qs, rs, as_, es, mus = q[idx], r[idx], a[idx], e[idx], mu[idx]
+        if idx.numel() == t:  # nothing converged yet: work on the full tensors, no gathers
+            idx = None
+            qs, rs, as_, es, mus = q, r, a, e, mu
+        else:
+            qs, rs, as_, es, mus = q[idx], r[idx], a[idx], e[idx], mu[idx]
         hess, grad = prob.normal_equations(qs, rs, as_, idx)
         e_cur = es
         if coupled:
             nb_sum, nb_cnt = _neighbours(q)
-            nb_sum, nb_cnt = nb_sum[idx], nb_cnt[idx]
+            if idx is not None:
+                nb_sum, nb_cnt = nb_sum[idx], nb_cnt[idx]
             hess = hess + lam * nb_cnt[:, None, None] * eye
             grad = grad + lam * (nb_cnt[:, None] * qs - nb_sum)
             e_cur = es + lam * _smooth(qs, nb_sum, nb_cnt)
@@ -232,15 +245,22 @@ def _lm(prob: _Problem, q: Tensor, iters: int, coupled: bool, solver: SolverConf
         r_try, a_try, e_try = prob.linearize(q_try, idx)
         e_try_total = e_try + lam * _smooth(q_try, nb_sum, nb_cnt) if coupled else e_try
         better = e_try_total < e_cur
-        q[idx] = torch.where(better[:, None], q_try, qs)
-        r[idx] = torch.where(better[:, None, None], r_try, rs)
-        a[idx] = torch.where(better[:, None, None], a_try, as_)
-        e[idx] = torch.where(better, e_try, es)
-        mus = torch.where(better, mus * 0.3, mus * 5.0).clamp(1e-9, 1e6)
-        mu[idx] = mus
         moved = (q_try - qs).abs().amax(-1)
-        done = (better & (moved < solver.tol)) | (mus > 1e4)
-        active[idx[done]] = False
+        new = (
+            torch.where(better[:, None], q_try, qs),
+            torch.where(better[:, None, None], r_try, rs),
+            torch.where(better[:, None, None], a_try, as_),
+            torch.where(better, e_try, es),
+            torch.where(better, mus * 0.3, mus * 5.0).clamp(1e-9, 1e6),
+        )
+        done = (better & (moved < solver.tol)) | (new[4] > 1e4)
+        if idx is None:
+            q, r, a, e, mu = new
+            active = ~done
+        else:
+            for full, part in zip((q, r, a, e, mu), new, strict=True):
+                full[idx] = part
+            active[idx[done]] = False
     return q
 
 
@@ -268,9 +288,10 @@ def _grid_tips(dtype: torch.dtype) -> tuple[Tensor, Tensor]:
     return grid, leap_hand.fingertips(grid)  # (K, 16), (K, 4, 3)
 
 
-def coarse_pass(prob: _Problem) -> Tensor:
-    """Global per-finger search: for every frame and finger, the grid pose whose palm -> tip
-    vector is closest to the human one. Returns (T, 16) starting poses."""
+def coarse_pass(prob: _Problem, starts: int = 1) -> Tensor:
+    """Global per-finger search: for every frame and finger, the `starts` grid poses whose
+    palm -> tip vectors are closest to the human one. Returns (starts, T, 16) starting poses
+    (start k puts every finger at its k-th best grid pose)."""
     grid, tips = _grid_tips(prob.v_h.dtype)
     target = prob.v_h[:, :4] / prob.c[:4, None] + prob.palm  # (T, 4, 3) tips wanted, robot m
     # squared distances |a - b|^2 = |a|^2 - 2 a.b + |b|^2, as (T, 4, K)
@@ -279,11 +300,29 @@ def coarse_pass(prob: _Problem) -> Tensor:
         - 2 * torch.einsum("tfd,kfd->tfk", target, tips)
         + (tips * tips).sum(-1).T[None]
     )
-    best = d.argmin(dim=-1)  # (T, 4)
-    q = torch.empty(prob.v_h.shape[0], leap_hand.DOF, dtype=prob.v_h.dtype)
+    best = d.argmin(dim=-1)[None] if starts == 1 else d.topk(starts, -1, largest=False)[1]
+    best = best if starts == 1 else best.permute(2, 0, 1)  # (starts, T, 4)
+    q = torch.empty(starts, prob.v_h.shape[0], leap_hand.DOF, dtype=prob.v_h.dtype)
     for f in range(4):
-        q[:, 4 * f : 4 * f + 4] = grid[best[:, f], 4 * f : 4 * f + 4]
+        q[..., 4 * f : 4 * f + 4] = grid[best[..., f], 4 * f : 4 * f + 4]
     return q
+
+
+def _multi_start(prob: _Problem, starts: Tensor, solver: SolverConfig) -> Tensor:
+    """Solve from several starts (K, T, 16) at once; per frame and finger keep the start whose
+    palm -> tip residual of that finger ended lowest, and assemble those fingers."""
+    k, t, _ = starts.shape
+    big = _Problem(prob.v_h.repeat(k, 1, 1), prob.cfg, starts.dtype)
+    q = _lm(big, starts.reshape(k * t, -1), solver.independent_iters, False, solver)
+    r, _, _ = big.linearize(q)
+    err = torch.linalg.vector_norm(r[:, :, :4], dim=1).view(k, t, 4)  # palm -> tip f residual
+    pick = err.argmin(0)  # (T, 4)
+    q = q.view(k, t, leap_hand.DOF)
+    out = torch.empty(t, leap_hand.DOF, dtype=q.dtype)
+    rows = torch.arange(t)
+    for f in range(4):
+        out[:, 4 * f : 4 * f + 4] = q[pick[:, f], rows, 4 * f : 4 * f + 4]
+    return out
 
 
 def solve(
@@ -323,8 +362,10 @@ def _solve(prob: _Problem, solver: SolverConfig, q_init: np.ndarray | None, t: i
             if q0.shape != (t, leap_hand.DOF):
                 raise SolverError(f"q_init must have shape ({t}, 16), got {tuple(q0.shape)}")
             q = torch.minimum(torch.maximum(q0, prob.lo), prob.hi)
+        elif solver.starts > 1:
+            q = _multi_start(prob, coarse_pass(prob, solver.starts), solver)
         else:
-            q = coarse_pass(prob)
+            q = coarse_pass(prob)[0]
         q = _lm(prob, q, solver.independent_iters, False, solver)
         if cfg.smooth_weight > 0 and t > 1:
             for _ in range(solver.propagate_rounds):

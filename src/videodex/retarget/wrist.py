@@ -25,8 +25,14 @@ from videodex.geometry.errors import DegenerateInputError, ShapeError
 from videodex.geometry.frames import camera_in_world_from_up
 from videodex.geometry.gravity import GravityEstimate
 from videodex.geometry.intrinsics import Intrinsics
+from videodex.geometry.odometry import (
+    OdometryConfig,
+    OdometryResult,
+    hand_exclusion_mask,
+    run_odometry,
+)
 from videodex.geometry.pnp import PnpConfig, PnpResult, solve_pnp_sequence
-from videodex.geometry.se3 import make_pose
+from videodex.geometry.se3 import make_pose, pose_inverse
 from videodex.geometry.signal import lowpass_zero_phase, resample_rbf
 from videodex.geometry.so3 import angle_between
 from videodex.geometry.workspace import Augmentation, Workspace, world_to_robot
@@ -199,3 +205,75 @@ def retarget_wrist(
         "workspace_scale": scale,
     }
     return WristResult(wrist, T_w_wrist, per_frame, pnp, diagnostics)
+
+
+def track_camera(
+    frames: list[np.ndarray],
+    intrinsics: Intrinsics,
+    keypoints_2d: np.ndarray | None = None,
+    action_start: int = 0,
+    config: OdometryConfig = OdometryConfig(),
+    mask_margin_px: int = 20,
+) -> tuple[np.ndarray, OdometryResult]:
+    """M_C1^Ct for the action part of a clip: odometry over all `frames` (which may start
+    before the action, as the paper starts SLAM 2 s early), with the hand masked out.
+
+    frames: T frames (H, W) grey or (H, W, 3) RGB uint8; keypoints_2d: (T, 21, 2) px hand
+    detections (NaN where none) for the masks; action_start: index of the action's first frame
+    C1. Returns (T_c1_ct (T - action_start, 4, 4), NaN where not tracked; the OdometryResult).
+    Raises WristRetargetError when the camera is not tracked at the action start.
+    """
+    shape = frames[0].shape[:2]
+    masks = None
+    if keypoints_2d is not None:
+        kp = np.asarray(keypoints_2d, dtype=np.float64)
+        if kp.shape[0] != len(frames):
+            raise ShapeError(f"keypoints_2d: {kp.shape[0]} frames for {len(frames)} images")
+        masks = [hand_exclusion_mask(shape, k, mask_margin_px) for k in kp]
+    odo = run_odometry(frames, intrinsics, masks=masks, config=config)
+    if not 0 <= action_start < len(frames):
+        raise ShapeError(f"action_start={action_start} outside the {len(frames)} frames")
+    T = odo.T_c1_ct
+    if not np.all(np.isfinite(T[action_start])):
+        raise WristRetargetError(
+            f"camera not tracked at the action start (frame {action_start}, status "
+            f"{odo.status[action_start]!r})"
+        )
+    return pose_inverse(T[action_start]) @ T[action_start:], odo
+
+
+def retarget_wrist_from_video(
+    frames: list[np.ndarray],
+    keypoints_2d: np.ndarray,
+    keypoints_3d: np.ndarray,
+    intrinsics: Intrinsics,
+    gravity: GravityEstimate,
+    times: np.ndarray,
+    action_start: int = 0,
+    valid: np.ndarray | None = None,
+    config: WristConfig = WristConfig(),
+    odometry: OdometryConfig = OdometryConfig(),
+    augmentation: Augmentation | None = None,
+) -> WristResult:
+    """The whole chain for one clip: odometry (hand masked) -> `retarget_wrist`.
+
+    frames / keypoints_2d: (T, ...) from `action_start` frames before the action; keypoints_3d:
+    (21, 3) or (T, 21, 3); times: (T,) s. Only frames from `action_start` on enter the
+    trajectory. diagnostics gain "tracking" (OdometryResult.summary()).
+    """
+    T_c1_ct, odo = track_camera(frames, intrinsics, keypoints_2d, action_start, odometry)
+    kp3 = np.asarray(keypoints_3d, dtype=np.float64)
+    kp3 = kp3[action_start:] if kp3.ndim == 3 else kp3
+    res = retarget_wrist(
+        np.asarray(keypoints_2d)[action_start:],
+        kp3,
+        intrinsics,
+        gravity,
+        np.asarray(times)[action_start:],
+        T_c1_ct=T_c1_ct,
+        valid=None if valid is None else np.asarray(valid)[action_start:],
+        config=config,
+        augmentation=augmentation,
+    )
+    res.diagnostics["tracking"] = odo.summary()
+    return res

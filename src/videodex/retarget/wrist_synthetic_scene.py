@@ -111,3 +111,23 @@ def draw_hand(image: np.ndarray, keypoints_2d: np.ndarray, rng: np.random.Genera
     tex = cv2.GaussianBlur(tex, (5, 5), 0)
     out[mask > 0] = tex[mask > 0]
     return out
+
+
+def render_clip(
+    planes: list[TexturedPlane],
+    T_world_cam: np.ndarray,
+    intrinsics: Intrinsics,
+    keypoints_2d: np.ndarray | None,
+    rng: np.random.Generator,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Grey frames (T of (H, W) uint8) of a camera path (T, 4, 4), with the hand painted over
+    its keypoints (T, 21, 2) px when given, and the first frame's depth (H, W) m."""
+    frames, depth0 = [], None
+    for i, T in enumerate(T_world_cam):
+        img, depth = render(planes, T, intrinsics)
+        if depth0 is None:
+            depth0 = depth
+        if keypoints_2d is not None:
+            img = draw_hand(img, keypoints_2d[i], rng)
+        frames.append(img)
+    return frames, depth0

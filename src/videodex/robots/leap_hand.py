@@ -258,6 +258,17 @@ def fingertips_and_finger_jacobian(
     return _out(tips, is_np), _out(jac, is_np)
 
 
+def fingertips_and_stacked_jacobian(q: Tensor) -> tuple[Tensor, Tensor]:
+    """Torch only, for solvers: tips (B, 4, 3) m and J (B, 3, 16) m/rad with
+    J[b, d, j] = d tip_{j // 4}[d] / d q_j (each tip depends on its own finger only)."""
+    t, _ = _as_tensor(q)
+    pos, axes, tips = _chain(t)
+    cols = torch.linalg.cross(axes, tips[..., None, :] - pos, dim=-1)
+    order = _chain_constants(t.dtype, t.device)["to_api"]
+    cols = torch.index_select(cols.reshape(-1, DOF, 3), 1, order)
+    return tips.reshape(-1, 4, 3), cols.transpose(1, 2).contiguous()
+
+
 def fingertips_and_jacobian(
     q: np.ndarray | Tensor,
 ) -> tuple[np.ndarray | Tensor, np.ndarray | Tensor]:

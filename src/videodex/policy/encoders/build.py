@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from videodex.data.atomic import atomic_open
 from videodex.policy.encoders.base import (
     ArchValue,
     Encoder,
@@ -153,14 +152,6 @@ def save_encoder(encoder: Encoder, path: str | Path) -> Path:
         "arch": encoder.identity.arch_dict,
         "state_dict": {k: v.detach().cpu() for k, v in encoder.state_dict().items()},
     }
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path) as f:
+        torch.save(payload, f)
     return path

@@ -1,0 +1,70 @@
+"""Offscreen rendering (MuJoCo's renderer; set MUJOCO_GL=egl on a headless machine).
+
+`Cameras` keeps one `mujoco.Renderer` per image size for a model, so rendering the policy's first
+image and recording video frames do not re-create GL contexts. Images are (H, W, 3) uint8 RGB.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from videodex.sim.scene import FRONT_CAMERA, IMAGE_SIZE
+
+
+def _default_gl() -> None:
+    # Headless machines have no X display: EGL (GPU or software) is the sensible default.
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "egl"
+
+
+class Cameras:
+    """Renderers of one model, keyed by (height, width). Call `close()` (or use `with`)."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        _default_gl()
+        self.model = model
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+
+    def render(
+        self,
+        data: mujoco.MjData,
+        camera: str = FRONT_CAMERA,
+        height: int = IMAGE_SIZE,
+        width: int | None = None,
+    ) -> np.ndarray:
+        """(height, width, 3) uint8 RGB image of `data` seen from the named camera."""
+        width = height if width is None else width
+        key = (int(height), int(width))
+        r = self._renderers.get(key)
+        if r is None:
+            r = mujoco.Renderer(self.model, *key)
+            self._renderers[key] = r
+        r.update_scene(data, camera)
+        return r.render().copy()
+
+    def close(self) -> None:
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
+
+    def __enter__(self) -> Cameras:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_strip(path: str | Path, images: list[np.ndarray]) -> Path:
+    """Save images of equal height side by side as one PNG."""
+    from videodex.video.images import write_image
+
+    h = min(i.shape[0] for i in images)
+    strip = np.concatenate([i[:h] for i in images], axis=1)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_image(path, strip)
+    return path

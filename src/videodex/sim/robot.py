@@ -1,0 +1,179 @@
+"""The robot of the simulation: xArm6 + LEAP Hand, or xArm6 + 1-DoF gripper, and its wrist frame.
+
+Wrist frame (both embodiments; the same convention as the human wrist in
+`videodex.retarget.wrist.wrist_frame`): origin at the flange mount point (the LEAP `base` frame
+origin, at the bottom of the palm; the gripper's base), x along the fingers, z the palm normal
+pointing out of the palm (the gripper's approach direction), y = z x x. For the LEAP Hand
+(fingers along its base +z, palm facing its base +x) the wrist axes in the hand's base frame are
+x_w = z_L, y_w = -y_L, z_w = x_L; for the gripper they are the gripper base axes.
+
+Nominal wrist pose (`NOMINAL_WRIST`, the rotation every trajectory's rotation vector is relative
+to): palm down, fingers pointing forward, i.e. x_w = +x_base, z_w = -z_base, y_w = -y_base
+(a half turn about the base x axis). So a rotation vector of 0 is the natural table-top pose
+(LEAP: palm above the table, fingers forward; gripper: approach straight down) and the human
+pipeline's palm-down hands map to small rotation vectors, far from the pi singularity of the
+rotation-vector chart.
+
+The gripper is mounted with the flange's axes, the LEAP Hand (on a 20 mm adapter) turned a half
+turn about the flange axis; so at the nominal wrist pose the LEAP flange points forward and the
+gripper's points down, both with joint 6 near 0 (`HOME_Q`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from videodex.data.trajectory import Embodiment
+from videodex.robots.gripper import MAX_GAP as GRIPPER_MAX_GAP
+from videodex.robots.gripper import add_gripper
+from videodex.robots.leap_hand import LOWER as LEAP_LOWER
+from videodex.robots.leap_hand import UPPER as LEAP_UPPER
+from videodex.robots.leap_mjcf import add_leap_hand
+from videodex.sim.xarm import add_xarm6
+
+NOMINAL_WRIST = np.diag([1.0, -1.0, -1.0])
+"""(3, 3) rotation of the nominal wrist frame in the robot base frame (palm down, fingers +x)."""
+
+LEAP_MOUNT_OFFSET = 0.02  # m, adapter between flange and the LEAP base
+# wrist axes in the LEAP base frame (columns x_w, y_w, z_w)
+_R_LEAP_WRIST = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
+# A LEAP "ready" pose: fingers straight, thumb turned under the palm a little (rad, API order)
+LEAP_OPEN = np.zeros(16)
+LEAP_OPEN[12:16] = (0.6, 0.3, 0.0, 0.0)
+
+
+# Start wrist per embodiment (position m, rotation vector rad; 0 = nominal) and an arm posture near
+# its IK solution (rad) that seeds IK on the elbow-up, wrist-flipped-free branch.
+HOME_WRIST = {
+    Embodiment.LEAP: np.array([0.28, 0.0, 0.34, 0.0, 0.0, 0.0]),
+    Embodiment.GRIPPER: np.array([0.36, 0.0, 0.34, 0.0, 0.0, 0.0]),
+}
+HOME_SEED = {
+    Embodiment.LEAP: np.array([0.0, 0.0, -0.3, 0.0, -1.4, 0.0]),
+    Embodiment.GRIPPER: np.array([0.0, -0.2, -0.7, 0.0, 0.9, 0.0]),
+}
+
+
+def home_wrist(embodiment: Embodiment | str) -> np.ndarray:
+    """(6,) the default start wrist of `embodiment` (position m + rotation vector rad)."""
+    return HOME_WRIST[Embodiment(embodiment)].copy()
+
+
+def _quat(mat: np.ndarray) -> list[float]:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat, dtype=np.float64).ravel())
+    return q.tolist()
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotNames:
+    """What `add_robot` created: arm joints/actuators, hand joints/actuators, the wrist site.
+
+    hand_joints: LEAP API order (16) or the gripper's two finger slides; hand_actuators: 16 or 1
+    (one control per trajectory hand dimension, same order).
+    """
+
+    embodiment: Embodiment
+    arm_joints: tuple[str, ...]
+    arm_actuators: tuple[str, ...]
+    hand_joints: tuple[str, ...]
+    hand_actuators: tuple[str, ...]
+    wrist_site: str
+    tip_sites: tuple[str, ...]
+    hand_bodies_root: str
+
+    @property
+    def hand_dim(self) -> int:
+        return self.embodiment.hand_dim
+
+
+def hand_limits(embodiment: Embodiment) -> tuple[np.ndarray, np.ndarray]:
+    """(H,), (H,): lower and upper hand command (rad for LEAP, opening in [0, 1] for gripper)."""
+    if Embodiment(embodiment) is Embodiment.LEAP:
+        return np.asarray(LEAP_LOWER, float).copy(), np.asarray(LEAP_UPPER, float).copy()
+    return np.zeros(1), np.ones(1)
+
+
+def hand_open(embodiment: Embodiment) -> np.ndarray:
+    """(H,) the open hand command (LEAP `LEAP_OPEN`, gripper opening 1)."""
+    return LEAP_OPEN.copy() if Embodiment(embodiment) is Embodiment.LEAP else np.ones(1)
+
+
+def set_hand_state(
+    model: mujoco.MjModel, data: mujoco.MjData, names: RobotNames, command: np.ndarray
+) -> None:
+    """Put the hand at rest at `command` (H,): joint positions and actuator controls."""
+    command = np.asarray(command, float)
+    qadr = [model.joint(j).qposadr[0] for j in names.hand_joints]
+    if names.embodiment is Embodiment.LEAP:
+        data.qpos[qadr] = command
+    else:
+        data.qpos[qadr] = command[0] * GRIPPER_MAX_GAP / 2
+    data.ctrl[[model.actuator(a).id for a in names.hand_actuators]] = command
+
+
+def add_robot(spec: mujoco.MjSpec, embodiment: Embodiment | str) -> RobotNames:
+    """Add the xArm6 at the world origin (robot base frame = world frame) with an end effector.
+
+    Adds a site `wrist` (the wrist frame above) under the end effector. Arm and LEAP geoms have
+    contype 2 / conaffinity 1: they touch the world but not each other.
+    """
+    emb = Embodiment(embodiment)
+    arm = add_xarm6(spec)
+    flange = spec.body(arm.flange)
+    for g in _bodies_geoms(spec, arm.links + (arm.base,)):
+        g.contype, g.conaffinity = 2, 1
+    if emb is Embodiment.LEAP:
+        flange.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[0.035, LEAP_MOUNT_OFFSET / 2, 0],
+            pos=[0, 0, LEAP_MOUNT_OFFSET / 2],
+            mass=0.1,
+            contype=2,
+            conaffinity=1,
+            rgba=[0.2, 0.2, 0.22, 1],
+        )
+        hand = add_leap_hand(
+            flange, "leap_", pos=(0.0, 0.0, LEAP_MOUNT_OFFSET), quat=(0.0, 0.0, 0.0, 1.0)
+        )
+        base = spec.body(hand.base)
+        base.add_site(name="wrist", quat=_quat(_R_LEAP_WRIST), size=[0.005, 0, 0])
+        _set_gravcomp(base)
+        return RobotNames(
+            emb,
+            arm.joints,
+            arm.actuators,
+            hand.joints,
+            hand.actuators,
+            "wrist",
+            hand.tip_sites,
+            hand.base,
+        )
+    grip = add_gripper(flange, "gripper_")
+    base = spec.body(grip.base)
+    base.add_site(name="wrist", size=[0.005, 0, 0])
+    _set_gravcomp(base)
+    return RobotNames(
+        emb,
+        arm.joints,
+        arm.actuators,
+        grip.joints,
+        (grip.actuator,),
+        "wrist",
+        grip.pad_sites,
+        grip.base,
+    )
+
+
+def _bodies_geoms(spec: mujoco.MjSpec, bodies: tuple[str, ...]):
+    for name in bodies:
+        yield from spec.body(name).geoms
+
+
+def _set_gravcomp(body: mujoco.MjsBody) -> None:
+    """The arm controller compensates the weight of the palm / gripper base (the fingers keep
+    theirs: their own servos hold them)."""
+    body.gravcomp = 1.0
