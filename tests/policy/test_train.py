@@ -79,8 +79,9 @@ def test_training_reduces_error_and_predictor_roundtrips(tmp_path, datasets):
     assert blob["policy_config"] == PCFG and blob["train_config"] == cfg
     assert blob["encoder_identity"]["name"] == "tiny"
     pred = PolicyPredictor.load(res.checkpoint, "cpu")
-    t, _ = toy.make_episode(1, source=Source.ROBOT, split="train", embodiment=Embodiment.LEAP,
-                            size=48)
+    t, _ = toy.make_episode(
+        1, source=Source.ROBOT, split="train", embodiment=Embodiment.LEAP, size=48
+    )
     out = pred.predict(t.image, t.initial_state)
     assert out.shape == (200, 22)
     np.testing.assert_allclose(out[0], t.initial_state, atol=1e-4)  # NDP starts where the robot is
