@@ -41,6 +41,7 @@ def test_schur_solver_recovers_exact_data():
     assert rms < 1e-6 and np.abs(p - poses).max() < 1e-6 and np.abs(Xe - X).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_schur_and_scipy_agree_and_resist_outliers():
     prob, poses, _ = problem(np.random.default_rng(1), noise=0.3, outliers=20)
     p1, _, _ = bundle_adjust_schur(prob, CAM, huber_px=1.0, iterations=30)

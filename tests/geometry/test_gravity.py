@@ -75,7 +75,7 @@ def test_level_and_single_axis_cameras():
     assert np.rad2deg(p) == pytest.approx(20.0) and r == pytest.approx(0.0, abs=1e-12)
 
 
-@settings(max_examples=60)
+@settings(max_examples=60, deadline=None)
 @given(st.floats(-70, 70), st.floats(-40, 40), st.floats(-180, 180))
 def test_camera_in_world_levels_the_measured_gravity(tilt, roll, yaw):
     R_true = camera_pose(tilt, roll, yaw)

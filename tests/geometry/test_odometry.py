@@ -62,6 +62,7 @@ def test_hand_masking_keeps_a_moving_hand_out_of_the_map():
     assert absolute_trajectory_error(res.T_c1_ct[ok, :3, 3], truth[ok, :3, 3])[1] <= 0.03
 
 
+@pytest.mark.slow
 def test_tracking_loss_is_detected_and_reported():
     _, frames, _ = clip(seed=0)
     blank = [np.full_like(frames[0], 128)] * 15

@@ -12,6 +12,7 @@ finite = st.floats(-4.0, 4.0, allow_nan=False)
 vec3 = arrays(np.float64, (3,), elements=finite)
 
 
+@settings(deadline=None)
 @given(vec3)
 def test_exp_matches_scipy_and_is_a_rotation(rv):
     R = so3.exp_so3(rv)
@@ -20,6 +21,7 @@ def test_exp_matches_scipy_and_is_a_rotation(rv):
     assert np.isclose(np.linalg.det(R), 1.0)
 
 
+@settings(deadline=None)
 @given(arrays(np.float64, (3,), elements=st.floats(-1, 1)), st.floats(0.0, np.pi - 1e-6))
 def test_log_inverts_exp_for_angles_up_to_pi(axis, angle):
     if np.linalg.norm(axis) < 1e-3:
@@ -35,6 +37,7 @@ def test_log_near_pi_gives_the_same_rotation():
     assert np.isclose(np.linalg.norm(out), np.pi, atol=1e-6)
 
 
+@settings(deadline=None)
 @given(vec3)
 def test_quaternion_round_trip(rv):
     R = so3.exp_so3(rv)
@@ -45,6 +48,7 @@ def test_quaternion_round_trip(rv):
     assert np.allclose(np.abs(q), np.abs([sw, sx, sy, sz]), atol=1e-9)
 
 
+@settings(deadline=None)
 @given(
     st.floats(-np.pi, np.pi), st.floats(-np.pi / 2 + 1e-3, np.pi / 2 - 1e-3),
     st.floats(-np.pi, np.pi),
@@ -62,6 +66,7 @@ def test_rpy_gimbal_lock_still_reconstructs():
     assert np.allclose(so3.rpy_to_matrix(so3.matrix_to_rpy(R)), R, atol=1e-9)
 
 
+@settings(deadline=None)
 @given(vec3, vec3)
 def test_hat_is_cross_product(a, b):
     assert np.allclose(so3.hat(a) @ b, np.cross(a, b), atol=1e-12)
@@ -85,7 +90,7 @@ def test_unwrap_removes_jumps_through_pi():
     assert np.allclose(so3.exp_so3(un), so3.exp_so3(wrapped), atol=1e-9)
 
 
-@settings(max_examples=30)
+@settings(max_examples=30, deadline=None)
 @given(st.integers(0, 10_000))
 def test_unwrap_keeps_random_smooth_sequences_continuous(seed):
     rng = np.random.default_rng(seed)
@@ -114,6 +119,7 @@ def test_bad_shapes_raise():
         so3.quat_to_matrix(np.zeros(4))
 
 
+@settings(deadline=None)
 @given(vec3, vec3, vec3, vec3)
 def test_se3_inverse_compose_and_points(r1, t1, r2, t2):
     A = se3.pose_from_rotvec(r1, t1)

@@ -84,7 +84,7 @@ def test_solver_normal_equations_match_autograd() -> None:
     cfg = he.EnergyConfig(huber_delta=0.005)
     v_h = torch.as_tensor(_targets(5, seed=6))
     q = torch.as_tensor(leap_hand.random_q(5, np.random.default_rng(7), margin=0.05))
-    prob = hand_solver._Problem(v_h, cfg, torch.float64)
+    prob = hand_solver.EnergyProblem(v_h, cfg, torch.float64)
     r, jac, e = prob.linearize(q)
     _, g = prob.normal_equations(q, r, jac)
     qg = q.clone().requires_grad_(True)

@@ -3,7 +3,7 @@ import pytest
 
 from videodex.geometry import se3, so3
 from videodex.geometry.frames import camera_in_world_from_up
-from videodex.geometry.gravity import GravityMethod, estimate_gravity
+from videodex.geometry.gravity import GravityMethod, estimate_gravity, from_up_vector
 from videodex.geometry.intrinsics import gopro_default
 from videodex.geometry.signal import resample_rbf
 from videodex.geometry.workspace import Workspace, sample_augmentation, world_to_robot
@@ -21,9 +21,7 @@ CAM = gopro_default(1280, 720)
 
 
 def true_gravity(clip):
-    from videodex.geometry.gravity import _from_up
-
-    return _from_up(clip.up_camera1, GravityMethod.SURFACE)
+    return from_up_vector(clip.up_camera1, GravityMethod.SURFACE)
 
 
 def truth_in_robot(clip, config, augmentation=None):

@@ -194,3 +194,11 @@ def test_palm_points_are_fixed() -> None:
     # the first joint of each finger does not move with q
     q = lh.random_q(2, np.random.default_rng(5))
     np.testing.assert_allclose(lh.link_points(q)[:, :, 0], np.broadcast_to(p0[1:], (2, 4, 3)))
+
+
+@pytest.mark.real_data
+def test_packaged_urdf_numbers_are_up_to_date() -> None:
+    _urdf_or_skip()
+    from videodex.robots import _generate_leap_urdf, leap_urdf
+
+    assert _generate_leap_urdf.generate(URDF) == Path(leap_urdf.__file__).read_text()

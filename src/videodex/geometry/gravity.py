@@ -129,7 +129,11 @@ def _estimate(pitch: float, roll: float, method: GravityMethod, **quality: Any) 
     return GravityEstimate(float(pitch), float(roll), up, method, dict(quality))
 
 
-def _from_up(up_camera: np.ndarray, method: GravityMethod, **quality: Any) -> GravityEstimate:
+def from_up_vector(
+    up_camera: np.ndarray, method: GravityMethod | str = GravityMethod.SURFACE, **quality: Any
+) -> GravityEstimate:
+    """A GravityEstimate from an up direction (3,) measured in the camera frame (any length)."""
+    method = GravityMethod(method)
     up = np.asarray(up_camera, dtype=np.float64)
     up = up / np.linalg.norm(up)
     pitch, roll = pitch_roll_from_camera_up(up)
@@ -176,11 +180,11 @@ def estimate_gravity(
     K = need("intrinsics", intrinsics)
     if method is GravityMethod.SURFACE:
         fit = floor_normal_from_depth(need("depth", depth), K, mask=floor_mask, rng=rng)
-        return _from_up(fit.normal, method, inlier_fraction=fit.inlier_fraction, rms=fit.rms)
+        return from_up_vector(fit.normal, method, inlier_fraction=fit.inlier_fraction, rms=fit.rms)
     if segments is None:
         segments = detect_line_segments(need("image or segments", image))
     vp = vertical_vanishing_point(segments, K, rng=rng)
-    return _from_up(
+    return from_up_vector(
         vp.up_camera,
         method,
         n_inliers=int(vp.inliers.sum()),

@@ -44,6 +44,7 @@ class OdometryConfig:
     lk_window: int = 21
     lk_levels: int = 3
     fb_max_px: float = 1.0
+    forward_backward: bool = True  # check each flow vector by tracking back (2x the flow cost)
     init_min_parallax: float = 0.02  # median de-rotated feature motion / image width
     init_min_points: int = 60
     essential_px: float = 1.0
@@ -171,11 +172,13 @@ class MonocularOdometry:
         lk = {"winSize": (self.cfg.lk_window,) * 2, "maxLevel": self.cfg.lk_levels}
         p0 = self.uv.astype(np.float32).reshape(-1, 1, 2)
         p1, st1, _ = cv2.calcOpticalFlowPyrLK(self.prev, gray, p0, None, **lk)
-        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self.prev, p1, None, **lk)
-        fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
+        ok = st1.reshape(-1) == 1
+        if self.cfg.forward_backward:
+            p0b, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self.prev, p1, None, **lk)
+            fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
+            ok &= (st2.reshape(-1) == 1) & (fb < self.cfg.fb_max_px)
         p1 = p1.reshape(-1, 2).astype(np.float64)
         h, w = gray.shape
-        ok = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < self.cfg.fb_max_px)
         ok &= (p1[:, 0] >= 0) & (p1[:, 0] < w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] < h - 1)
         if mask is not None:
             xi, yi = (

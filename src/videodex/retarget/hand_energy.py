@@ -143,7 +143,7 @@ def robot_vectors(q: np.ndarray | Tensor, cfg: EnergyConfig) -> np.ndarray | Ten
 def vector_weights(v_h: np.ndarray | Tensor, cfg: EnergyConfig) -> np.ndarray | Tensor:
     """Human key vectors (..., 10, 3) -> per-vector weights w_i (..., 10) (pinch boost)."""
     is_t = isinstance(v_h, Tensor)
-    v = v_h if is_t else torch.from_numpy(np.asarray(v_h, dtype=np.float64))
+    v = v_h if is_t else torch.as_tensor(np.array(v_h, dtype=np.float64))
     d = torch.linalg.vector_norm(v, dim=-1)
     boost = torch.sigmoid((cfg.pinch_distance - d) / cfg.pinch_width) * (cfg.pinch_weight - 1)
     mask = torch.zeros(N_VECTORS, dtype=v.dtype, device=v.device)
@@ -170,7 +170,7 @@ def frame_energy(
     `vector_weights(v_h)`). Returns (...,) m^2. Torch in -> torch out (differentiable in q).
     """
     is_t = isinstance(q, Tensor)
-    qt = q if is_t else torch.from_numpy(np.asarray(q, dtype=np.float64))
+    qt = q if is_t else torch.as_tensor(np.array(q, dtype=np.float64))
     vh = torch.as_tensor(v_h, dtype=qt.dtype, device=qt.device)
     w = vector_weights(vh, cfg) if weights is None else torch.as_tensor(weights, dtype=qt.dtype)
     c = torch.as_tensor(cfg.scales, dtype=qt.dtype, device=qt.device)
@@ -200,7 +200,7 @@ def clip_energy(
     q: (T, 16) rad; v_h: (T, 10, 3) m. Returns a scalar (m^2).
     """
     is_t = isinstance(q, Tensor)
-    qt = q if is_t else torch.from_numpy(np.asarray(q, dtype=np.float64))
+    qt = q if is_t else torch.as_tensor(np.array(q, dtype=np.float64))
     e = frame_energy(qt, v_h, cfg).sum()
     e = e + cfg.smooth_weight * ((qt[1:] - qt[:-1]) ** 2).sum()
     return e if is_t else float(e)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import enum
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -33,7 +34,7 @@ from torch import Tensor, nn
 
 from videodex.data.atomic import atomic_open
 from videodex.retarget import hand_energy, hand_prior, human_hand
-from videodex.retarget.hand_solver import torch_threads
+from videodex.retarget.hand_solver import EnergyProblem, torch_threads
 from videodex.robots import leap_hand
 
 FORMAT = "videodex-hand-network/1"
@@ -53,19 +54,30 @@ class NetworkConfig:
             raise HandNetworkError(f"hidden sizes must be positive, got {self.hidden}")
 
 
+class Gradient(enum.StrEnum):
+    """How dE/dq reaches the network: the FK's analytic Jacobian (fast), torch autograd through
+    the FK (the reference), or a damped Gauss-Newton step (a preconditioned gradient)."""
+
+    ANALYTIC = "analytic"
+    AUTOGRAD = "autograd"
+    GAUSS_NEWTON = "gauss_newton"
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    steps: int = 4000
-    batch: int = 1024
+    steps: int = 30000
+    batch: int = 2048
     lr: float = 2e-3
     n_prior: int = 200_000
     pinch_share: float = 0.2
-    real_repeat: int = 20  # each real frame appears this many times in the corpus
+    real_repeat: int = 50  # each real frame appears this many times in the corpus
+    gradient: Gradient = Gradient.ANALYTIC
     seed: int = 0
 
     def __post_init__(self) -> None:
         if min(self.steps, self.batch, self.n_prior) < 1 or self.lr <= 0 or self.real_repeat < 0:
             raise HandNetworkError(f"invalid training config {self}")
+        object.__setattr__(self, "gradient", Gradient(self.gradient))
 
 
 class HandNetwork(nn.Module):
@@ -95,17 +107,23 @@ class HandNetwork(nn.Module):
         return self.lo + self.span * torch.sigmoid(self.head(self.body(x)))
 
     @torch.no_grad()
-    def predict(self, points: np.ndarray, batch: int = 65536) -> np.ndarray:
-        """Canonical keypoints (B, 21, 3) -> q (B, 16) float64 rad, clipped to the limits."""
+    def predict(
+        self, points: np.ndarray, batch: int = 65536, threads: int | None = 1
+    ) -> np.ndarray:
+        """Canonical keypoints (B, 21, 3) -> q (B, 16) float64 rad, clipped to the limits.
+
+        threads: torch threads for the forward pass (None: leave torch's setting); one is the
+        fastest on a busy 2-core machine."""
         pts = np.asarray(points, dtype=np.float32)
         if pts.ndim != 3 or pts.shape[1:] != (21, 3):
             raise HandNetworkError(f"points must be (B, 21, 3), got {pts.shape}")
         self.eval()
-        out = [
-            self(torch.from_numpy(pts[i : i + batch])).double() for i in range(0, len(pts), batch)
-        ]
-        q = torch.cat(out) if out else torch.zeros(0, leap_hand.DOF, dtype=torch.float64)
-        return leap_hand.clip_to_limits(q).numpy()
+        out = np.empty((len(pts), leap_hand.DOF), dtype=np.float64)
+        with torch_threads(threads):
+            for i in range(0, len(pts), batch):
+                out[i : i + batch] = self(torch.from_numpy(pts[i : i + batch])).numpy()
+        # float32 rounding may land a hair outside the float64 limits
+        return np.clip(out, leap_hand.LOWER, leap_hand.UPPER, out=out)
 
 
 def build_corpus(
@@ -162,9 +180,17 @@ def _train(
     for step in range(cfg.steps):
         idx = torch.randint(len(pts), (cfg.batch,), generator=gen)
         q = net(pts[idx])
-        loss = hand_energy.frame_energy(q, v_h[idx], energy, weights=weights[idx]).mean()
         opt.zero_grad(set_to_none=True)
-        (loss * 1e4).backward()  # energies are ~1e-4 m^2; keep gradients O(1) for Adam
+        if cfg.gradient is Gradient.ANALYTIC:
+            loss, grad = _energy_gradient(q.detach(), v_h[idx], energy)
+            q.backward(grad * (1e4 / cfg.batch))  # = d(1e4 * mean E)/dq, no autograd FK
+        elif cfg.gradient is Gradient.GAUSS_NEWTON:
+            loss, direction = _gauss_newton_direction(q.detach(), v_h[idx], energy)
+            # d/dq of this surrogate is the preconditioned energy gradient H^-1 dE/dq / 2
+            (-(q * direction).sum(-1).mean()).backward()
+        else:
+            loss = hand_energy.frame_energy(q, v_h[idx], energy, weights=weights[idx]).mean()
+            (loss * 1e4).backward()  # energies are ~1e-4 m^2; keep gradients O(1) for Adam
         opt.step()
         sched.step()
         running += float(loss.detach())
@@ -180,6 +206,41 @@ def _train(
     return net, history
 
 
+def _energy_gradient(
+    q: Tensor, v_h: Tensor, energy: hand_energy.EnergyConfig
+) -> tuple[Tensor, Tensor]:
+    """Mean energy of q (B, 16) and dE/dq (B, 16) from the analytic Jacobian (twice the
+    solver's half-gradient; checked against autograd in the tests)."""
+
+    with torch.no_grad():
+        prob = EnergyProblem(v_h.to(q.dtype), energy, q.dtype)
+        r, jac, e = prob.linearize(q)
+        _, grad = prob.normal_equations(q, r, jac)
+    return e.mean(), 2.0 * grad
+
+
+def _gauss_newton_direction(
+    q: Tensor, v_h: Tensor, energy: hand_energy.EnergyConfig
+) -> tuple[Tensor, Tensor]:
+    """Mean energy of q (B, 16) and the damped Gauss-Newton descent direction -H^-1 g (B, 16) of
+    each sample's energy (the solver's normal equations; joint limits are the network's own)."""
+
+    with torch.no_grad():
+        prob = EnergyProblem(v_h.to(q.dtype), energy, q.dtype)
+        r, jac, e = prob.linearize(q)
+        hess, grad = prob.normal_equations(q, r, jac)
+        diag = torch.diagonal(hess, dim1=1, dim2=2)
+        damped = hess + torch.diag_embed(0.1 * diag + 1e-9)
+        chol, _ = torch.linalg.cholesky_ex(damped)
+        step = -torch.cholesky_solve(grad[..., None], chol)[..., 0]
+    return e.mean(), step.clamp(-0.5, 0.5)
+
+
+def _plain(v: Any) -> Any:
+    """Enums -> their value, so the checkpoint holds plain types only (weights_only loads)."""
+    return v.value if isinstance(v, enum.Enum) else v
+
+
 def save(
     path: str | Path,
     net: HandNetwork,
@@ -193,7 +254,7 @@ def save(
         "format": FORMAT,
         "network_config": dataclasses.asdict(net.config),
         "energy_config": dataclasses.asdict(energy),
-        "train_config": dataclasses.asdict(cfg),
+        "train_config": {k: _plain(v) for k, v in dataclasses.asdict(cfg).items()},
         "corpus": corpus_info,
         "state_dict": {k: v.half() for k, v in net.state_dict().items()},
     }

@@ -2,24 +2,28 @@
 
 Method: projected Levenberg-Marquardt on the 10 key-vector residuals, with iteratively reweighted
 least squares for the Huber loss (weight 1 inside delta, delta / |r| outside) and the analytic
-fingertip Jacobian of `leap_hand`. Every frame has its own 16 x 16 normal equations, solved in one
-batched `torch.linalg.solve`; joint limits are hard bounds (active set: joints at a bound whose
-gradient points outwards are frozen, the step is clipped into the box); each frame accepts or
-rejects its step and adapts its own damping.
+fingertip Jacobian of `leap_hand`. Every frame has its own 16 x 16 normal equations, solved by
+one batched Cholesky; joint limits are hard bounds (active set: joints at a bound whose gradient
+points outwards are frozen, the step is clipped into the box); each frame accepts or rejects its
+step, adapts its own damping, and leaves the batch once converged.
 
 Schedule (`SolverConfig`):
-1. Coarse pass: every frame starts from the best of a few seed poses (or from `q_init`), so no
-   frame waits for its predecessor (a warm start from the previous frame would be a serial loop).
+1. Coarse pass (`hand_seed`): a global grid search per finger gives every frame its start (or
+   `q_init`, e.g. the previous chunk); no frame waits for its predecessor.
 2. Independent pass: frames solved without the temporal term.
-3. Coupled pass: the smoothness term joins; each frame sees its neighbours' current values
+3. Neighbour warm starts (`_propagate`): frames that jump away from a neighbour are re-solved
+   from the neighbours' poses, all at once; the lowest energy + smoothness wins. This is the
+   warm start from the previous (and next) frame, done in parallel.
+4. Coupled pass: the smoothness term joins; each frame sees its neighbours' current values
    (Jacobi iteration), which converges because lam_smooth is small against the data term.
+All of it runs on one torch thread (`torch_threads`): the ops are small, and on a busy 2-core
+machine extra threads cost 10x in synchronisation.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 from collections.abc import Iterator
 
 import numpy as np
@@ -34,18 +38,8 @@ from videodex.retarget.hand_energy import (
     posture_prior,
     vector_weights,
 )
+from videodex.retarget.hand_seed import coarse_pass
 from videodex.robots import leap_hand
-
-SEEDS = np.array(
-    [
-        [0.0, 0.3, 0.3, 0.3] * 3 + [0.5, 0.3, 0.2, 0.2],  # relaxed (the energy's rest pose)
-        [0.0] * 12 + [0.0, 0.0, 0.0, 0.0],  # flat
-        [0.0, 1.5, 1.2, 0.9] * 3 + [1.3, 0.5, 0.6, 0.6],  # fist
-        [0.0, 0.8, 0.7, 0.5] * 3 + [1.0, 0.3, 0.3, 0.4],  # half closed
-        [0.0, 0.7, 0.6, 0.4] * 3 + [1.6, 0.9, 0.2, 0.4],  # thumb opposed (pinch)
-        [0.3, 0.3, 0.2, 0.2, 0.0, 0.3, 0.2, 0.2, -0.3, 0.3, 0.2, 0.2, 0.3, 1.2, 0.2, 0.2],  # spread
-    ]
-)
 
 
 @contextlib.contextmanager
@@ -100,7 +94,7 @@ class SolveResult:
     energy: np.ndarray
 
 
-class _Problem:
+class EnergyProblem:
     """Tensors shared by all iterations."""
 
     def __init__(self, v_h: Tensor, cfg: EnergyConfig, dtype: torch.dtype) -> None:
@@ -199,7 +193,7 @@ def _neighbours(q: Tensor) -> tuple[Tensor, Tensor]:
     return nb_sum, cnt
 
 
-def _lm(prob: _Problem, q: Tensor, iters: int, coupled: bool, solver: SolverConfig) -> Tensor:
+def _lm(prob: EnergyProblem, q: Tensor, iters: int, coupled: bool, solver: SolverConfig) -> Tensor:
     """Projected LM iterations over all frames at once.
 
     The linearisation of an accepted trial point is reused for the next step, and frames that
@@ -264,55 +258,11 @@ def _lm(prob: _Problem, q: Tensor, iters: int, coupled: bool, solver: SolverConf
     return q
 
 
-@functools.cache
-def _finger_grid(n_side: int = 6, n_mcp: int = 8, n_pip: int = 6, n_dip: int = 4) -> np.ndarray:
-    """(K, 16) poses: each finger runs through the same grid of its own four joints' ranges.
-
-    The tip of finger f depends only on its joints, so one FK of these K poses gives K candidate
-    tips for every finger at once."""
-    lo, hi = leap_hand.LOWER, leap_hand.UPPER
-    axes = []
-    for n in (n_side, n_mcp, n_pip, n_dip):
-        axes.append(np.linspace(0.05, 0.95, n))  # fractions of each joint's range
-    frac = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 4)
-    q = np.zeros((frac.shape[0], leap_hand.DOF))
-    for f in range(4):
-        idx = np.arange(4 * f, 4 * f + 4)  # API order: side/MCP, forward/..., PIP, DIP
-        q[:, idx] = lo[idx] + frac * (hi[idx] - lo[idx])
-    return q
-
-
-@functools.cache
-def _grid_tips(dtype: torch.dtype) -> tuple[Tensor, Tensor]:
-    grid = torch.as_tensor(_finger_grid(), dtype=dtype)
-    return grid, leap_hand.fingertips(grid)  # (K, 16), (K, 4, 3)
-
-
-def coarse_pass(prob: _Problem, starts: int = 1) -> Tensor:
-    """Global per-finger search: for every frame and finger, the `starts` grid poses whose
-    palm -> tip vectors are closest to the human one. Returns (starts, T, 16) starting poses
-    (start k puts every finger at its k-th best grid pose)."""
-    grid, tips = _grid_tips(prob.v_h.dtype)
-    target = prob.v_h[:, :4] / prob.c[:4, None] + prob.palm  # (T, 4, 3) tips wanted, robot m
-    # squared distances |a - b|^2 = |a|^2 - 2 a.b + |b|^2, as (T, 4, K)
-    d = (
-        (target * target).sum(-1)[..., None]
-        - 2 * torch.einsum("tfd,kfd->tfk", target, tips)
-        + (tips * tips).sum(-1).T[None]
-    )
-    best = d.argmin(dim=-1)[None] if starts == 1 else d.topk(starts, -1, largest=False)[1]
-    best = best if starts == 1 else best.permute(2, 0, 1)  # (starts, T, 4)
-    q = torch.empty(starts, prob.v_h.shape[0], leap_hand.DOF, dtype=prob.v_h.dtype)
-    for f in range(4):
-        q[..., 4 * f : 4 * f + 4] = grid[best[..., f], 4 * f : 4 * f + 4]
-    return q
-
-
-def _multi_start(prob: _Problem, starts: Tensor, solver: SolverConfig) -> Tensor:
+def _multi_start(prob: EnergyProblem, starts: Tensor, solver: SolverConfig) -> Tensor:
     """Solve from several starts (K, T, 16) at once; per frame and finger keep the start whose
     palm -> tip residual of that finger ended lowest, and assemble those fingers."""
     k, t, _ = starts.shape
-    big = _Problem(prob.v_h.repeat(k, 1, 1), prob.cfg, starts.dtype)
+    big = EnergyProblem(prob.v_h.repeat(k, 1, 1), prob.cfg, starts.dtype)
     q = _lm(big, starts.reshape(k * t, -1), solver.independent_iters, False, solver)
     r, _, _ = big.linearize(q)
     err = torch.linalg.vector_norm(r[:, :, :4], dim=1).view(k, t, 4)  # palm -> tip f residual
@@ -344,7 +294,7 @@ def solve(
     if not torch.isfinite(vh).all():
         raise SolverError("v_h contains NaN or inf; drop or fill invalid frames first")
     t = vh.shape[0]
-    prob = _Problem(vh, cfg, solver.dtype)
+    prob = EnergyProblem(vh, cfg, solver.dtype)
     with torch_threads(solver.threads):
         q = _solve(prob, solver, q_init, t)
         # back to float64, clipped there (a float32 limit can lie just outside the float64 one)
@@ -354,7 +304,7 @@ def solve(
     return SolveResult(q=q64.numpy().copy(), energy=energy.numpy().copy())
 
 
-def _solve(prob: _Problem, solver: SolverConfig, q_init: np.ndarray | None, t: int) -> Tensor:
+def _solve(prob: EnergyProblem, solver: SolverConfig, q_init: np.ndarray | None, t: int) -> Tensor:
     cfg = prob.cfg
     with torch.no_grad():
         if q_init is not None:
@@ -363,9 +313,9 @@ def _solve(prob: _Problem, solver: SolverConfig, q_init: np.ndarray | None, t: i
                 raise SolverError(f"q_init must have shape ({t}, 16), got {tuple(q0.shape)}")
             q = torch.minimum(torch.maximum(q0, prob.lo), prob.hi)
         elif solver.starts > 1:
-            q = _multi_start(prob, coarse_pass(prob, solver.starts), solver)
+            q = _multi_start(prob, coarse_pass(prob.v_h, prob.c, prob.palm, solver.starts), solver)
         else:
-            q = coarse_pass(prob)[0]
+            q = coarse_pass(prob.v_h, prob.c, prob.palm)[0]
         q = _lm(prob, q, solver.independent_iters, False, solver)
         if cfg.smooth_weight > 0 and t > 1:
             for _ in range(solver.propagate_rounds):
@@ -374,7 +324,7 @@ def _solve(prob: _Problem, solver: SolverConfig, q_init: np.ndarray | None, t: i
     return q
 
 
-def _propagate(prob: _Problem, q: Tensor, solver: SolverConfig) -> Tensor:
+def _propagate(prob: EnergyProblem, q: Tensor, solver: SolverConfig) -> Tensor:
     """Warm start from the neighbours, in parallel: every frame that jumps by more than
     `jump` rad from a neighbour is re-solved from its previous and from its next frame's pose;
     the candidate (own, from-previous, from-next) with the lowest energy plus smoothness to the
@@ -385,7 +335,7 @@ def _propagate(prob: _Problem, q: Tensor, solver: SolverConfig) -> Tensor:
     idx = torch.nonzero(jump)[:, 0]
     if idx.numel() == 0:
         return q
-    sub = _Problem(prob.v_h[idx].repeat(2, 1, 1), prob.cfg, q.dtype)
+    sub = EnergyProblem(prob.v_h[idx].repeat(2, 1, 1), prob.cfg, q.dtype)
     start = torch.cat([prev[idx], nxt[idx]])
     cand = _lm(sub, start, solver.propagate_iters, False, solver)
     cand = torch.cat([q[idx], cand]).reshape(3, idx.numel(), leap_hand.DOF)

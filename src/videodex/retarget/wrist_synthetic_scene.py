@@ -82,12 +82,19 @@ def render(
         denom = rays[0] * n[0] + rays[1] * n[1] + rays[2] * n[2]
         with np.errstate(divide="ignore", invalid="ignore"):
             t = np.float32((pl.origin - c) @ n) / denom
-        rel = [c[k] - np.float32(pl.origin[k]) for k in range(3)]
-        hit = [rel[k] + t * rays[k] for k in range(3)]
-        ua, va = pl.u_axis.astype(np.float32), pl.v_axis.astype(np.float32)
-        a = hit[0] * ua[0] + hit[1] * ua[1] + hit[2] * ua[2]
-        b = hit[0] * va[0] + hit[1] * va[1] + hit[2] * va[2]
-        ok = (t > 1e-3) & (a >= 0) & (a <= pl.size[0]) & (b >= 0) & (b <= pl.size[1]) & (t < best_t)
+            rel = [c[k] - np.float32(pl.origin[k]) for k in range(3)]
+            hit = [rel[k] + t * rays[k] for k in range(3)]
+            ua, va = pl.u_axis.astype(np.float32), pl.v_axis.astype(np.float32)
+            a = hit[0] * ua[0] + hit[1] * ua[1] + hit[2] * ua[2]
+            b = hit[0] * va[0] + hit[1] * va[1] + hit[2] * va[2]
+            ok = (
+                (t > 1e-3)
+                & (a >= 0)
+                & (a <= pl.size[0])
+                & (b >= 0)
+                & (b <= pl.size[1])
+                & (t < best_t)
+            )
         if not ok.any():
             continue
         th, tw = pl.texture.shape

@@ -148,7 +148,7 @@ def _constants(dtype: torch.dtype, device: torch.device) -> dict[str, Tensor]:
 
 def _as_tensor(q: np.ndarray | Tensor, name: str = "q") -> tuple[Tensor, bool]:
     is_np = not isinstance(q, Tensor)
-    t = torch.from_numpy(np.asarray(q, dtype=np.float64)) if is_np else q
+    t = torch.as_tensor(np.array(q, dtype=np.float64)) if is_np else q  # a copy: never aliases
     if t.ndim < 1 or t.shape[-1] != DOF:
         raise LeapHandError(f"{name} must have shape (..., {DOF}), got {tuple(t.shape)}")
     if not t.is_floating_point():

@@ -1,22 +1,23 @@
 """The robot of the simulation: xArm6 + LEAP Hand, or xArm6 + 1-DoF gripper, and its wrist frame.
 
 Wrist frame (both embodiments; the same convention as the human wrist in
-`videodex.retarget.wrist.wrist_frame`): origin at the flange mount point (the LEAP `base` frame
-origin, at the bottom of the palm; the gripper's base), x along the fingers, z the palm normal
-pointing out of the palm (the gripper's approach direction), y = z x x. For the LEAP Hand
-(fingers along its base +z, palm facing its base +x) the wrist axes in the hand's base frame are
-x_w = z_L, y_w = -y_L, z_w = x_L; for the gripper they are the gripper base axes.
+`videodex.retarget.wrist.wrist_frame`): x along the fingers, z the palm normal pointing out of the
+palm (the gripper's approach direction), y = z x x. Origin: for the LEAP Hand the heel of the palm
+(the URDF `base` frame origin, where a human wrist keypoint sits); for the gripper its base on
+the flange. For the LEAP Hand (fingers along its base +z, palm facing its base +x) the wrist axes
+in the hand's base frame are x_w = z_L, y_w = -y_L, z_w = x_L; for the gripper they are the
+gripper base axes.
+
+Mounting: both end effectors put the wrist frame's axes on the flange's axes (z_w = flange z).
+The LEAP Hand is mounted by the back of its palm, as the real hand is: the palm normal along the
+flange axis, the fingers along the flange x axis, the centre of the back of the palm on a 10 mm
+adapter. So the palm (or the gripper) faces where the flange points.
 
 Nominal wrist pose (`NOMINAL_WRIST`, the rotation every trajectory's rotation vector is relative
 to): palm down, fingers pointing forward, i.e. x_w = +x_base, z_w = -z_base, y_w = -y_base
-(a half turn about the base x axis). So a rotation vector of 0 is the natural table-top pose
-(LEAP: palm above the table, fingers forward; gripper: approach straight down) and the human
-pipeline's palm-down hands map to small rotation vectors, far from the pi singularity of the
-rotation-vector chart.
-
-The gripper is mounted with the flange's axes, the LEAP Hand (on a 20 mm adapter) turned a half
-turn about the flange axis; so at the nominal wrist pose the LEAP flange points forward and the
-gripper's points down, both with joint 6 near 0 (`HOME_Q`).
+(a half turn about the base x axis), the flange pointing straight down. So a rotation vector of 0
+is the natural table-top pose and the human pipeline's palm-down hands map to small rotation
+vectors, far from the pi singularity of the rotation-vector chart.
 """
 
 from __future__ import annotations
@@ -37,9 +38,11 @@ from videodex.sim.xarm import add_xarm6
 NOMINAL_WRIST = np.diag([1.0, -1.0, -1.0])
 """(3, 3) rotation of the nominal wrist frame in the robot base frame (palm down, fingers +x)."""
 
-LEAP_MOUNT_OFFSET = 0.02  # m, adapter between flange and the LEAP base
-# wrist axes in the LEAP base frame (columns x_w, y_w, z_w)
-_R_LEAP_WRIST = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
+LEAP_MOUNT_OFFSET = 0.01  # m, adapter between the flange and the back of the palm
+# LEAP base axes in the flange frame (columns x_L, y_L, z_L): x_L = z_f, y_L = -y_f, z_L = x_f
+_R_FLANGE_LEAP = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
+# centre of the back of the palm in the LEAP base frame (m)
+_LEAP_BACK = np.array([-0.03, 0.0, 0.05])
 # A LEAP "ready" pose: fingers straight, thumb turned under the palm a little (rad, API order)
 LEAP_OPEN = np.zeros(16)
 LEAP_OPEN[12:16] = (0.6, 0.3, 0.0, 0.0)
@@ -48,11 +51,11 @@ LEAP_OPEN[12:16] = (0.6, 0.3, 0.0, 0.0)
 # Start wrist per embodiment (position m, rotation vector rad; 0 = nominal) and an arm posture near
 # its IK solution (rad) that seeds IK on the elbow-up, wrist-flipped-free branch.
 HOME_WRIST = {
-    Embodiment.LEAP: np.array([0.28, 0.0, 0.34, 0.0, 0.0, 0.0]),
-    Embodiment.GRIPPER: np.array([0.36, 0.0, 0.34, 0.0, 0.0, 0.0]),
+    Embodiment.LEAP: np.array([0.30, 0.0, 0.36, 0.0, 0.0, 0.0]),
+    Embodiment.GRIPPER: np.array([0.36, 0.0, 0.36, 0.0, 0.0, 0.0]),
 }
 HOME_SEED = {
-    Embodiment.LEAP: np.array([0.0, 0.0, -0.3, 0.0, -1.4, 0.0]),
+    Embodiment.LEAP: np.array([0.0, -0.2, -0.7, 0.0, 0.9, 0.0]),
     Embodiment.GRIPPER: np.array([0.0, -0.2, -0.7, 0.0, 0.9, 0.0]),
 }
 
@@ -136,11 +139,11 @@ def add_robot(spec: mujoco.MjSpec, embodiment: Embodiment | str) -> RobotNames:
             conaffinity=1,
             rgba=[0.2, 0.2, 0.22, 1],
         )
-        hand = add_leap_hand(
-            flange, "leap_", pos=(0.0, 0.0, LEAP_MOUNT_OFFSET), quat=(0.0, 0.0, 0.0, 1.0)
-        )
+        pos = np.array([0.0, 0.0, LEAP_MOUNT_OFFSET]) - _R_FLANGE_LEAP @ _LEAP_BACK
+        hand = add_leap_hand(flange, "leap_", pos=tuple(pos), quat=tuple(_quat(_R_FLANGE_LEAP)))
         base = spec.body(hand.base)
-        base.add_site(name="wrist", quat=_quat(_R_LEAP_WRIST), size=[0.005, 0, 0])
+        # wrist axes in the LEAP base frame: x_w = z_L, y_w = -y_L, z_w = x_L (= R_FLANGE_LEAP^T)
+        base.add_site(name="wrist", quat=_quat(_R_FLANGE_LEAP.T), size=[0.005, 0, 0])
         _set_gravcomp(base)
         return RobotNames(
             emb,

@@ -25,7 +25,7 @@ import numpy as np
 from videodex.data.trajectory import Embodiment
 from videodex.sim.robot import RobotNames, add_robot
 
-TABLE_Z = 0.10  # m, table top in the robot base frame
+TABLE_Z = 0.12  # m, table top in the robot base frame
 TABLE_X = (0.15, 0.95)  # m, table extent along x
 TABLE_Y = (-0.55, 0.55)
 TABLE_THICKNESS = 0.04
@@ -55,7 +55,7 @@ class CameraPose:
         return [*right.tolist(), *up.tolist()]
 
 
-FRONT = CameraPose(pos=(1.05, -0.25, 0.62), target=(0.42, 0.0, TABLE_Z + 0.05), fovy=50.0)
+FRONT = CameraPose(pos=(1.12, -0.22, 0.62), target=(0.5, 0.0, TABLE_Z + 0.04), fovy=50.0)
 OVERVIEW = CameraPose(pos=(0.55, -1.05, 0.65), target=(0.4, 0.0, TABLE_Z + 0.1), fovy=55.0)
 
 

@@ -202,8 +202,9 @@ def probe(path: str | Path) -> VideoInfo:
 
 
 def output_size(info: VideoInfo, width: int | None) -> tuple[int, int]:
-    """(w, h) px of decoded frames for a target width (aspect kept, even height)."""
-    if width is None or width == info.width:
+    """(w, h) px of decoded frames for a target width (aspect kept, even height); frames are
+    only ever shrunk, a width at or above the native one keeps the native size."""
+    if width is None or width >= info.width:
         return info.width, info.height
     h = max(2, 2 * round(info.height * width / info.width / 2))
     return int(width), int(h)
@@ -330,6 +331,10 @@ def read_clip(
     if not stop > start >= 0:
         raise ClipRangeError(path, f"need 0 <= start < stop, got start={start}, stop={stop}")
     info = probe(path)
+    if math.isfinite(info.duration) and start >= info.duration:
+        raise ClipRangeError(
+            path, f"the action starts at {start:.3f} s, the video lasts {info.duration:.3f} s"
+        )
     begin = max(0.0, start - config.pre_roll_s)
     times, idx, frames = [], [], []
     for t, i, f in iter_frames(path, begin, stop, config, anchor=start):

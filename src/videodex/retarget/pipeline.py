@@ -1,0 +1,353 @@
+"""The batch job `videodex retarget`: videos + annotations -> a dataset of robot Trajectories.
+
+    retarget(videos_dir, annotations, task, robot, out_dataset, gravity, engine, workers, limit)
+
+1. clips: the task's segments of an EPIC-100 CSV (`video.tasks`), sorted by clip id, the first
+   `limit` of them; each clip's video is looked up under `videos_dir` (`video.lookup`).
+2. per clip, `pipeline_clip.process_clip` (decode -> detect -> wrist -> hand -> Trajectory)
+   in a local process pool (`engine="local"`, `workers` processes; 1 = in this process), or
+   as Ray tasks (`engine="ray"`: the same function; needs the `ray` package).
+3. results go to `data.store.TrajectoryStore` in `out_dataset`, episode id = clip id. The
+   store publishes shards atomically; a clip's line in `retarget_log.jsonl` (status, reason,
+   message, per-stage stats) is written only once its episode is published (failures at once).
+
+Resumable and crash-safe: a rerun skips clips whose episode is stored, and clips logged as
+failed (unless `retry_failed`); a job killed at any moment leaves whole episodes only, so a
+rerun completes it to the same dataset an uninterrupted run gives. The resolved settings are
+saved in `retarget_config.json`; a rerun with other settings is refused. One bad clip never
+stops the job; at the end a report (`report.md` + `report.png`) is written.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import enum
+import json
+import math
+import multiprocessing
+import os
+import time
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+from videodex.data.store import DatasetError, TrajectoryStore
+from videodex.data.trajectory import Embodiment, Task
+from videodex.geometry.gravity import GravityMethod
+from videodex.retarget.pipeline_clip import (
+    ClipPipelineConfig,
+    ClipResult,
+    ClipStatus,
+    FailReason,
+    process_clip,
+)
+from videodex.video.clips import Clip
+from videodex.video.lookup import VideoIndex, VideoNotFoundError
+from videodex.video.tasks import TaskMapping, load_task_clips
+
+LOG_FILE = "retarget_log.jsonl"
+CONFIG_FILE = "retarget_config.json"
+
+
+class Engine(enum.StrEnum):
+    """Where the per-clip function runs."""
+
+    LOCAL = "local"  # a pool of local processes (the embedded default)
+    RAY = "ray"  # Ray tasks (a cluster, or a local Ray instance)
+
+
+class JobError(RuntimeError):
+    """A job that cannot run at all (engine missing, settings clash with the dataset, ...)."""
+
+
+@dataclasses.dataclass
+class JobSummary:
+    """Counts over the selected clips: ok (stored, including earlier runs), failed (by reason),
+    skipped (already done before this run); processed: clips run now; frames: decoded frames
+    of the clips run now; elapsed_s of this run; report paths."""
+
+    dataset: Path
+    selected: int
+    ok: int
+    failed: int
+    skipped: int
+    processed: int
+    reasons: dict[str, int]
+    frames: int
+    elapsed_s: float
+    report_md: Path | None = None
+    report_png: Path | None = None
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.elapsed_s if self.elapsed_s > 0 else math.nan
+
+
+# ------------------------------------------------------------------------------- the log
+def log_entry(result: ClipResult) -> dict[str, Any]:
+    return {
+        "clip_id": result.clip_id,
+        "status": result.status.value,
+        "reason": None if result.reason is None else result.reason.value,
+        "message": result.message,
+        "stats": {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                  for k, v in result.stats.items()},  # fmt: skip
+        "time": time.time(),
+    }
+
+
+def read_log(dataset: str | Path) -> dict[str, dict[str, Any]]:
+    """{clip_id: its latest log entry}; a torn last line (a killed writer) is ignored."""
+    path = Path(dataset) / LOG_FILE
+    out: dict[str, dict[str, Any]] = {}
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        try:
+            e = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(e, dict) and "clip_id" in e:
+            out[e["clip_id"]] = e
+    return out
+
+
+def _append_log(dataset: Path, entries: Iterable[dict[str, Any]]) -> None:
+    lines = "".join(json.dumps(e, sort_keys=True) + "\n" for e in entries)
+    if not lines:
+        return
+    with open(dataset / LOG_FILE, "a") as f:
+        f.write(lines)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+# ----------------------------------------------------------------------------- engines
+def _init_worker() -> None:
+    """One thread per library in each worker: the pool, not BLAS, uses the cores."""
+    import cv2
+    import torch
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+
+
+def _local(clips: list[Clip], cfg: ClipPipelineConfig, workers: int) -> Iterator[ClipResult]:
+    if workers <= 1:  # in this process, one torch thread like a pool worker: same numbers
+        from videodex.retarget.hand_solver import torch_threads
+
+        for c in clips:
+            with torch_threads(1):
+                res = process_clip(c, cfg)
+            yield res
+        return
+    # spawn: MediaPipe's and torch's threads do not survive fork (a script calling this with
+    # workers > 1 needs the usual `if __name__ == "__main__":` guard)
+    ctx = multiprocessing.get_context("spawn")
+    env = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    os.environ.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    try:
+        with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+            futures = {pool.submit(process_clip, c, cfg): c for c in clips}
+            for fut in cf.as_completed(futures):
+                try:
+                    yield fut.result()
+                except Exception as e:  # a worker that died (out of memory, segfault)
+                    c = futures[fut]
+                    yield ClipResult(c.clip_id, ClipStatus.FAILED, FailReason.INTERNAL_ERROR,
+                                     f"clip {c.clip_id}: worker failed ({type(e).__name__}: {e})")  # fmt: skip
+    finally:
+        for k, v in env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _require_ray():
+    try:
+        import ray
+    except ImportError as e:
+        raise JobError(
+            "engine 'ray' needs the `ray` package, which is not installed in this environment "
+            "(pip install 'ray[default]'); the same job runs here with engine='local'"
+        ) from e
+    return ray
+
+
+def _ray(clips: list[Clip], cfg: ClipPipelineConfig, workers: int) -> Iterator[ClipResult]:
+    """The same per-clip function as Ray tasks (RAY_ADDRESS picks a cluster, else local)."""
+    ray = _require_ray()
+    if not ray.is_initialized():
+        ray.init(num_cpus=workers or None, ignore_reinit_error=True, log_to_driver=False)
+    task = ray.remote(num_cpus=1)(process_clip)
+    cfg_ref = ray.put(cfg)
+    pending = {task.remote(c, cfg_ref): c for c in clips}
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        c = pending.pop(done[0])
+        try:
+            yield ray.get(done[0])
+        except Exception as e:  # a task that died
+            yield ClipResult(c.clip_id, ClipStatus.FAILED, FailReason.INTERNAL_ERROR,
+                             f"clip {c.clip_id}: ray task failed ({type(e).__name__}: {e})")  # fmt: skip
+
+
+# --------------------------------------------------------------------------------- job
+def select_clips(
+    videos_dir: str | Path,
+    annotations: str | Path,
+    task: Task | str,
+    limit: int | None = None,
+    *,
+    mapping: TaskMapping | str | Path | None = None,
+    min_duration: float = 0.0,
+    max_duration: float = math.inf,
+) -> list[Clip]:
+    """The task's clips, sorted by id, the first `limit`, with their videos looked up
+    (clips whose video is missing keep video=None and fail as VIDEO_NOT_FOUND)."""
+    clips = load_task_clips(annotations, task, mapping=mapping, min_duration=min_duration,
+                            max_duration=max_duration)  # fmt: skip
+    clips.sort(key=lambda c: c.clip_id)
+    if limit is not None:
+        clips = clips[: max(0, int(limit))]
+    index = VideoIndex(videos_dir)
+    out = []
+    for c in clips:
+        try:
+            out.append(c.with_video(index.find(c.video_id)))
+        except VideoNotFoundError:
+            out.append(c)
+    return out
+
+
+def _check_settings(dataset: Path, cfg: ClipPipelineConfig, task: Task) -> None:
+    want = {"task": task.value, **cfg.summary()}
+    path = dataset / CONFIG_FILE
+    if path.exists():
+        have = json.loads(path.read_text())
+        diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
+        if diff:
+            raise JobError(
+                f"{dataset}: made with other settings {diff} (stored, requested); write to a "
+                "new dataset folder"
+            )
+    else:
+        dataset.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(want, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+
+
+def retarget(
+    videos_dir: str | Path,
+    annotations: str | Path,
+    task: Task | str,
+    robot: Embodiment | str = Embodiment.LEAP,
+    out_dataset: str | Path = "dataset",
+    gravity: GravityMethod | str | None = None,
+    engine: Engine | str = Engine.LOCAL,
+    workers: int | None = None,
+    limit: int | None = None,
+    *,
+    config: ClipPipelineConfig | None = None,
+    mapping: TaskMapping | str | Path | None = None,
+    min_duration: float = 0.5,
+    max_duration: float = math.inf,
+    retry_failed: bool = False,
+    flush_every: int = 16,
+    progress: bool = True,
+    report: bool = True,
+) -> JobSummary:
+    """Retarget the `task` clips of `annotations` found under `videos_dir` into `out_dataset`
+    (see module docstring). robot / gravity override `config`'s; workers: processes (None:
+    all cores); limit: at most this many clips (the first by id). Returns the job's counts."""
+    t_start = time.perf_counter()
+    engine, task = Engine(engine), Task(task)
+    if engine is Engine.RAY:
+        _require_ray()
+    cfg = config or ClipPipelineConfig()
+    cfg = dataclasses.replace(cfg, robot=Embodiment(robot),
+                              gravity=GravityMethod(gravity) if gravity else cfg.gravity)  # fmt: skip
+    workers = (os.cpu_count() or 1) if workers is None else max(1, int(workers))
+    out = Path(out_dataset)
+    clips = select_clips(videos_dir, annotations, task, limit, mapping=mapping,
+                         min_duration=min_duration, max_duration=max_duration)  # fmt: skip
+    _check_settings(out, cfg, task)
+    store = TrajectoryStore(out, create=True, flush_every=1 << 30)
+    if store.info is not None and (
+        store.info.embodiment is not cfg.robot
+        or tuple(store.info.image_shape[:2]) != tuple(cfg.image_size)
+    ):
+        raise JobError(
+            f"{out}: holds {store.info.embodiment.value} episodes with images "
+            f"{store.info.image_shape}; this job makes {cfg.robot.value} / {cfg.image_size}"
+        )
+    log = read_log(out)
+    done = {c.clip_id for c in clips if store.has(c.clip_id)}
+    failed_before = {
+        c.clip_id
+        for c in clips
+        if c.clip_id not in done and log.get(c.clip_id, {}).get("status") == ClipStatus.FAILED
+    }
+    todo = [
+        c
+        for c in clips
+        if c.clip_id not in done and (retry_failed or c.clip_id not in failed_before)
+    ]
+    results = _ray(todo, cfg, workers) if engine is Engine.RAY else _local(todo, cfg, workers)
+
+    from tqdm import tqdm
+
+    n_ok, n_failed, frames = 0, 0, 0
+    waiting: list[dict[str, Any]] = []
+    last_flush = time.monotonic()
+    bar = tqdm(total=len(todo), unit="clip", desc=f"retarget {task.value}", disable=not progress)
+    try:
+        for res in results:
+            frames += int(res.stats.get("n_frames", 0))
+            if res.ok:
+                try:
+                    store.append(res.trajectory, episode_id=res.clip_id)
+                except DatasetError as e:
+                    raise JobError(str(e)) from e
+                waiting.append(log_entry(res))
+                n_ok += 1
+            else:
+                _append_log(out, [log_entry(res)])
+                n_failed += 1
+            bar.update(1)
+            bar.set_postfix(ok=n_ok, failed=n_failed)
+            if len(waiting) >= flush_every or time.monotonic() - last_flush > 30:
+                store.flush()
+                _append_log(out, waiting)
+                waiting, last_flush = [], time.monotonic()
+    finally:
+        store.flush()
+        _append_log(out, waiting)
+        bar.close()
+
+    log = read_log(out)
+    ids = [c.clip_id for c in clips]
+    ok_ids = {i for i in ids if store.has(i)}
+    reasons = Counter(
+        log[i]["reason"] for i in ids if i not in ok_ids and i in log and log[i].get("reason")
+    )
+    summary = JobSummary(
+        dataset=out,
+        selected=len(clips),
+        ok=len(ok_ids),
+        failed=sum(reasons.values()),
+        skipped=len(done) + len(failed_before) * (not retry_failed),
+        processed=len(todo),
+        reasons=dict(reasons),
+        frames=frames,
+        elapsed_s=time.perf_counter() - t_start,
+    )
+    if report:
+        from videodex.retarget.pipeline_report import write_report
+
+        summary.report_md, summary.report_png = write_report(out, clips, store, log, summary)
+    return summary

@@ -1,0 +1,151 @@
+"""Grasp poses of the scripted experts, for the LEAP Hand and the gripper, from an object's pose.
+
+LEAP Hand: a palm-down cage grasp. The palm comes down just over the object with the object
+ahead of the palm, under the proximal finger segments; the fingers curl down in front of and
+under it and the thumb swings in behind it, so the object is squeezed along the finger direction
+(force-limited: the closed-hand targets lie beyond contact). Offsets were tuned in simulation on
+the train objects (see tests/sim); the expert aligns the wrist yaw with the object's shortest
+horizontal side.
+
+Gripper: a top-down grasp at the object's upper half, fingers closing across the object's
+shortest horizontal side.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from videodex.data.trajectory import Embodiment
+from videodex.geometry.so3 import exp_so3
+from videodex.sim.ik import pose_to_wrist, wrist_to_pose
+from videodex.sim.objects import ObjectSpec
+from videodex.sim.robot import LEAP_OPEN
+from videodex.sim.scene import TABLE_Z
+
+# LEAP closed-hand targets (rad, API order): fingers (side, MCP, PIP, DIP) x 3, thumb 12-15
+LEAP_CAGE = np.array([0.0, 1.5, 1.0, 0.8] * 3 + [2.0, 0.0, 0.8, 0.8])
+LEAP_PRESHAPE = LEAP_OPEN.copy()
+LEAP_PRESHAPE[12:16] = (0.6, 0.3, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class LeapGrasp:
+    """Wrist offsets of the LEAP cage grasp relative to the object's centre, in the grasp yaw
+    frame (m): back (along -fingers), side (towards the ring finger), and the wrist height
+    above the object's top, with the top clipped into [top_min, top_max] above the table."""
+
+    back: float = 0.135
+    side: float = 0.02
+    above_top: float = 0.0
+    top_min: float = 0.03
+    top_max: float = 0.07
+    pitch: float = 0.0  # rad, fingers tipped down about the object's centre
+
+
+@dataclasses.dataclass(frozen=True)
+class GripperGrasp:
+    """TCP depth below the object's top (m), clipped to stay `tcp_min` above the table."""
+
+    depth: float = 0.025
+    tcp_min: float = 0.02
+    finger_z: float = 0.15  # wrist-to-TCP distance along the approach axis
+
+
+LEAP_GRASP = LeapGrasp()
+GRIPPER_GRASP = GripperGrasp()
+
+
+def grasp_yaw(obj: ObjectSpec, obj_yaw: float) -> tuple[float, float]:
+    """The wrist yaw (rad, in (-pi/2, pi/2]) that squeezes the object across its shortest
+    horizontal side, and that side's full width (m)."""
+    ext = obj.high - obj.low
+    best = None
+    for k in range(-2, 3):
+        yaw = obj_yaw + k * math.pi / 2
+        yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+        if abs(yaw) > math.pi / 2 + 1e-9:
+            continue
+        width = ext[0] if k % 2 == 0 else ext[1]  # squeezed along the wrist's x (fingers)
+        key = (round(width, 4), abs(yaw))
+        if best is None or key < best[0]:
+            best = (key, yaw, width)
+    assert best is not None
+    return best[1], best[2]
+
+
+def yaw_wrist(pos: np.ndarray, yaw: float) -> np.ndarray:
+    """(6,) wrist at `pos` with the nominal orientation turned by `yaw` rad about world z."""
+    return np.concatenate([np.asarray(pos, float), [0.0, 0.0, -yaw]])
+
+
+def pitch_about(wrist: np.ndarray, pivot: np.ndarray, pitch: float) -> np.ndarray:
+    """Tip the fingers down by `pitch` rad (about the wrist's y axis) around `pivot` (3,) m."""
+    pos, rot = wrist_to_pose(wrist)
+    axis = rot[:, 1]  # wrist y
+    tip = exp_so3(axis * -pitch) if False else exp_so3(-axis * pitch)
+    new_rot = exp_so3(axis * pitch) @ rot
+    del tip
+    new_pos = pivot + exp_so3(axis * pitch) @ (pos - pivot)
+    return pose_to_wrist(new_pos, new_rot)
+
+
+def _rot2(yaw: float, v: tuple[float, float]) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+@dataclasses.dataclass(frozen=True)
+class GraspPlan:
+    """The wrist at the grasp (6,), the grasp yaw (rad), hand pre-shape and closed (H,)."""
+
+    wrist: np.ndarray
+    yaw: float
+    pre: np.ndarray
+    closed: np.ndarray
+
+
+def grasp_plan(
+    obj: ObjectSpec,
+    centre: np.ndarray,
+    obj_yaw: float,
+    embodiment: Embodiment,
+    jitter: np.ndarray | None = None,
+    leap: LeapGrasp | None = None,
+    gripper: GripperGrasp | None = None,
+    closed: np.ndarray | None = None,
+) -> GraspPlan:
+    """Grasp of `obj` resting with its centre at `centre` (3,) m and yaw `obj_yaw` rad.
+
+    jitter: (3,) m offset of the wrist (human-like variation), in the grasp yaw frame.
+    """
+    leap = leap or LEAP_GRASP
+    gripper = gripper or GRIPPER_GRASP
+    yaw, _ = grasp_yaw(obj, obj_yaw)
+    jitter = np.zeros(3) if jitter is None else np.asarray(jitter, float)
+    top = centre[2] + obj.high[2] - TABLE_Z
+    if Embodiment(embodiment) is Embodiment.LEAP:
+        off = _rot2(yaw, (-leap.back + jitter[0], -leap.side + jitter[1]))
+        z = TABLE_Z + float(np.clip(top, leap.top_min, leap.top_max)) + leap.above_top
+        pos = np.array([centre[0] + off[0], centre[1] + off[1], z + jitter[2]])
+        wrist = yaw_wrist(pos, yaw)
+        if leap.pitch:
+            wrist = pitch_about(wrist, np.array([centre[0], centre[1], pos[2]]), leap.pitch)
+        hand = LEAP_CAGE if closed is None else closed
+        return GraspPlan(wrist, yaw, LEAP_PRESHAPE.copy(), np.asarray(hand, float).copy())
+    tcp = max(TABLE_Z + gripper.tcp_min, TABLE_Z + top - gripper.depth)
+    off = _rot2(yaw, (jitter[0], jitter[1]))
+    pos = np.array([centre[0] + off[0], centre[1] + off[1], tcp + gripper.finger_z + jitter[2]])
+    # the gripper closes along its y axis: turn a quarter so it squeezes the short side
+    return GraspPlan(yaw_wrist(pos, _wrap(yaw + math.pi / 2)), yaw, np.ones(1), np.zeros(1))
+
+
+def _wrap(a: float) -> float:
+    a = math.atan2(math.sin(a), math.cos(a))
+    if a > math.pi / 2:
+        a -= math.pi
+    elif a <= -math.pi / 2:
+        a += math.pi
+    return a

@@ -1,0 +1,81 @@
+"""The rigid object variants of the tasks (train sets in the paper's counts, held-out test sets).
+
+Sizes in m (MuJoCo half-sizes), masses in kg. Test objects differ from every train object in
+shape, size, mass or colour (checked by the contract tests).
+"""
+
+from __future__ import annotations
+
+from videodex.sim.objects import ObjectSpec, Part
+
+
+def box(name: str, hx: float, hy: float, hz: float, mass: float, rgba, friction: float = 1.0):
+    return ObjectSpec(name, (Part("box", (hx, hy, hz)),), mass, tuple(rgba), friction)
+
+
+def cylinder(name: str, r: float, hz: float, mass: float, rgba, friction: float = 1.0):
+    return ObjectSpec(name, (Part("cylinder", (r, hz)),), mass, tuple(rgba), friction)
+
+
+def mug(name: str, r: float, hz: float, mass: float, rgba):
+    """A cylinder with a box handle on its +x side."""
+    return ObjectSpec(
+        name,
+        (Part("cylinder", (r, hz)), Part("box", (0.008, 0.006, 0.7 * hz), (r + 0.006, 0.0, 0.0))),
+        mass,
+        tuple(rgba),
+    )
+
+
+def dumbbell(name: str, r: float, half_len: float, mass: float, rgba):
+    """Two cubes joined by a bar along x, lying on the table."""
+    return ObjectSpec(
+        name,
+        (
+            Part("box", (r, r, r), (-half_len, 0.0, 0.0)),
+            Part("box", (r, r, r), (half_len, 0.0, 0.0)),
+            Part("box", (half_len, 0.4 * r, 0.4 * r)),
+        ),
+        mass,
+        tuple(rgba),
+    )
+
+
+RED = (0.85, 0.15, 0.12, 1.0)
+BLUE = (0.15, 0.3, 0.85, 1.0)
+GREEN = (0.15, 0.65, 0.25, 1.0)
+YELLOW = (0.92, 0.82, 0.15, 1.0)
+ORANGE = (0.95, 0.5, 0.1, 1.0)
+PURPLE = (0.55, 0.2, 0.7, 1.0)
+WHITE = (0.92, 0.92, 0.9, 1.0)
+TEAL = (0.1, 0.6, 0.6, 1.0)
+PINK = (0.95, 0.45, 0.65, 1.0)
+BROWN = (0.5, 0.3, 0.15, 1.0)
+LIME = (0.6, 0.9, 0.2, 1.0)
+NAVY = (0.1, 0.12, 0.4, 1.0)
+GOLD = (0.85, 0.65, 0.2, 1.0)
+MAGENTA = (0.85, 0.1, 0.75, 1.0)
+GREY = (0.55, 0.55, 0.58, 1.0)
+CYAN = (0.3, 0.85, 0.95, 1.0)
+MAROON = (0.45, 0.05, 0.1, 1.0)
+OLIVE = (0.45, 0.45, 0.1, 1.0)
+
+# Graspable objects (pick, place): small enough for the LEAP cage grasp and the 85 mm gripper.
+PICK_TRAIN = (
+    box("red_cube", 0.025, 0.025, 0.025, 0.10, RED),
+    box("blue_block", 0.02, 0.035, 0.025, 0.12, BLUE),
+    cylinder("green_can", 0.026, 0.04, 0.15, GREEN),
+    cylinder("yellow_cup", 0.032, 0.035, 0.10, YELLOW),
+    box("orange_brick", 0.03, 0.02, 0.02, 0.15, ORANGE),
+    cylinder("purple_bottle", 0.022, 0.05, 0.12, PURPLE),
+    box("white_soap", 0.035, 0.022, 0.013, 0.09, WHITE),
+    cylinder("teal_puck", 0.035, 0.015, 0.08, TEAL),
+)
+PICK_TEST = (
+    box("grey_bar", 0.016, 0.045, 0.02, 0.08, GREY),
+    mug("brown_mug", 0.028, 0.04, 0.14, BROWN),
+    cylinder("lime_tall_can", 0.028, 0.055, 0.2, LIME),
+    box("navy_small_cube", 0.018, 0.018, 0.018, 0.05, NAVY),
+    box("magenta_heavy_block", 0.026, 0.026, 0.026, 0.3, MAGENTA),
+    dumbbell("cyan_dumbbell", 0.017, 0.03, 0.1, CYAN),
+)
