@@ -101,6 +101,12 @@ def slsqp_baseline(v_h: np.ndarray, cfg: hand_energy.EnergyConfig) -> tuple[np.n
     q_prev = hand_energy.REST_Q.copy()
     out = np.zeros((len(v_h), 16))
     t0 = time.perf_counter()
+    with hand_solver.torch_threads(1):
+        _slsqp_loop(v_h, cfg, bounds, q_prev, out, minimize)
+    return out, (time.perf_counter() - t0) / len(v_h)
+
+
+def _slsqp_loop(v_h, cfg, bounds, q_prev, out, minimize) -> None:
     for t in range(len(v_h)):
         vt = torch.as_tensor(v_h[t])
 
@@ -108,11 +114,10 @@ def slsqp_baseline(v_h: np.ndarray, cfg: hand_energy.EnergyConfig) -> tuple[np.n
             qt = torch.as_tensor(x).requires_grad_(True)
             e = hand_energy.frame_energy(qt, vt, cfg)
             (g,) = torch.autograd.grad(e, qt)
-            return float(e), g.numpy()
+            return float(e.detach()), g.numpy()
 
         res = minimize(f, q_prev, jac=True, method="SLSQP", bounds=bounds, options={"maxiter": 100})
         out[t] = q_prev = np.clip(res.x, leap_hand.LOWER, leap_hand.UPPER)
-    return out, (time.perf_counter() - t0) / len(v_h)
 
 
 def main() -> None:

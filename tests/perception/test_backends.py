@@ -99,7 +99,7 @@ def test_import_errors_name_the_file(tmp_path):
     with pytest.raises(DetectorError, match="no imported keypoints beside the video"):
         det.open(tmp_path / "x.mp4", info())
     np.savez(tmp_path / "y.hands.npz", other=np.zeros(3))
-    with pytest.raises(DetectorError, match="y.hands.npz: none of the keys"):
+    with pytest.raises(DetectorError, match=r"y.hands.npz: none of the keys"):
         det.open(tmp_path / "y.mp4", info())
 
 
@@ -127,7 +127,7 @@ def test_detect_writes_track_and_overlay(tmp_path):
     video = write_coded_video(tmp_path / "v.mp4", 45, fps=30, width=320, height=192)
     n = 45
     base = np.array([[160.0, 96.0]]) + RNG.normal(size=(21, 2)) * 20
-    k2 = np.stack([base + [i, 0] for i in range(n)])
+    k2 = np.stack([base + np.array([i, 0.0]) for i in range(n)])
     k3 = np.broadcast_to(RNG.normal(size=(21, 3)) * 0.04, (n, 21, 3))
     valid = np.ones(n, bool)
     valid[20] = False  # one dropped frame: filled

@@ -57,7 +57,7 @@ def test_select_prefers_the_wanted_side_and_continuity():
         [cand([110, 100], score=0.2)],  # too unsure
         [],
     ]
-    k2, k3, conf, hand, q = select_hands(frames, TrackConfig())
+    k2, k3, _, hand, q = select_hands(frames, TrackConfig())
     assert k2[0, 0] == pytest.approx([100, 100]) and k2[1, 0] == pytest.approx([105, 100])
     assert list(hand) == ["right", "right", "", "", ""]
     assert q[0] == Quality.DETECTED and q[2] == Quality.MISSING | Quality.OTHER_HAND_ONLY
@@ -93,6 +93,7 @@ def test_lowpass_removes_jitter_and_keeps_slow_motion():
     rng = np.random.default_rng(0)
     noisy = slow + 0.05 * rng.standard_normal(90)
     out = lowpass_runs(noisy[:, None], np.ones(90, bool), 30.0, 4.0)[:, 0]
+
     def rms(e):
         return float(np.sqrt(np.mean(e[5:-5] ** 2)))
 
@@ -109,7 +110,9 @@ def test_build_track_flags_and_fills():
     assert not trk.valid[20:28].any() and np.isnan(trk.keypoints_2d[20:28]).all()
     assert trk.keypoints_2d[10, 0, 0] == pytest.approx(110, abs=0.5)
     assert trk.handedness[10] == "right" and trk.side == "right"
-    assert trk.detected_fraction == pytest.approx(21 / 30) and trk.valid_fraction == pytest.approx(22 / 30)
+    assert trk.detected_fraction == pytest.approx(21 / 30) and trk.valid_fraction == pytest.approx(
+        22 / 30
+    )
     assert trk.counts()["interpolated"] == 1 and trk.counts()["missing"] == 8
 
 
@@ -126,7 +129,7 @@ def test_track_npz_round_trip(tmp_path):
     np.testing.assert_array_equal(back.frame_index, np.arange(9) + 5)
     assert back.detector == "x" and back.image_size == (640, 360)
     (tmp_path / "bad.npz").write_bytes(b"nope")
-    with pytest.raises(KeypointFormatError, match="bad.npz: not a hand track"):
+    with pytest.raises(KeypointFormatError, match=r"bad.npz: not a hand track"):
         HandTrack.load(tmp_path / "bad.npz")
 
 

@@ -12,7 +12,9 @@ VIDEO = (
     Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "hand_video"
     / "human_hand_video.mp4"
 )  # fmt: skip
-needs_video = pytest.mark.skipif(not VIDEO.is_file(), reason=f"real hand video not found at {VIDEO}")
+needs_video = pytest.mark.skipif(
+    not VIDEO.is_file(), reason=f"real hand video not found at {VIDEO}"
+)
 
 # plausible adult bone lengths (m): metacarpals (wrist -> MCP) 4-11 cm, finger phalanges
 # 1-6 cm; MediaPipe's world landmarks are a learned metric estimate, so the ranges are wide

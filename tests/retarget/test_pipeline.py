@@ -31,7 +31,9 @@ FAST = ClipPipelineConfig(detector="synthetic", camera="static", gravity="fixed"
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
-    return make_demo_corpus(tmp_path_factory.mktemp("corpus"), n_clips=3, seed=1, action_s=1.5)
+    return make_demo_corpus(
+        tmp_path_factory.mktemp("corpus"), n_clips=3, seed=1, fps=15, action_s=1.5
+    )
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +80,7 @@ def test_gripper_episode_and_surface_gravity(corpus, clips):
     h = res.trajectory.hand
     assert h.shape == (N_STEPS, 1) and h.min() >= 0 and h.max() <= 1
     # the depth sidecar gives the first camera's true tilt (the demo camera looks 35 deg down)
-    true_up = corpus.clips["P90_01"].T_world_cam[int(round(1.0 * 30))][:3, :3].T @ [0, 0, 1]
+    true_up = corpus.clips["P90_01"].T_world_cam[15][:3, :3].T @ [0, 0, 1]  # 1 s pre-roll
     tilt = np.degrees(np.arccos(np.clip(-true_up[1], -1, 1)))
     assert res.stats["gravity_tilt_deg"] == pytest.approx(tilt, abs=3.0)
 
@@ -159,7 +161,7 @@ def test_job_refuses_other_settings_and_missing_ray(corpus, tmp_path):
     with pytest.raises(JobError, match="made with other settings"):
         retarget(corpus.videos, corpus.annotations, "pick", "gripper", out, workers=1,
                  config=FAST, limit=1, progress=False)  # fmt: skip
-    pytest.importorskip  # ray is not installed here: the engine says so clearly
+    # ray is not installed here: the engine says so clearly
     try:
         import ray  # noqa: F401
     except ImportError:

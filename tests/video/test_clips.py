@@ -76,11 +76,15 @@ def test_segments_parse_and_map_to_tasks(tmp_path):
 
 
 def test_bad_annotation_rows_name_file_and_line(tmp_path):
-    bad = write_csv(tmp_path / "bad.csv", [row("P01_1_0", "00:00:0x.00", "00:00:01", "t", 0, "a", 1)])
+    bad = write_csv(
+        tmp_path / "bad.csv", [row("P01_1_0", "00:00:0x.00", "00:00:01", "t", 0, "a", 1)]
+    )
     with pytest.raises(epic.AnnotationError, match=r"bad.csv:2: bad start_timestamp"):
         epic.read_segments(bad)
-    back = write_csv(tmp_path / "back.csv", [row("P01_1_0", "00:00:03.00", "00:00:01", "t", 0, "a", 1)])
-    with pytest.raises(epic.AnnotationError, match="stops .* before it starts"):
+    back = write_csv(
+        tmp_path / "back.csv", [row("P01_1_0", "00:00:03.00", "00:00:01", "t", 0, "a", 1)]
+    )
+    with pytest.raises(epic.AnnotationError, match=r"stops .* before it starts"):
         epic.read_segments(back)
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
     with pytest.raises(epic.AnnotationError, match="missing columns"):

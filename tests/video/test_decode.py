@@ -67,7 +67,7 @@ def test_resize_keeps_aspect_and_codes(coded):
 
 
 def test_window_outside_the_video_is_a_range_error(coded):
-    with pytest.raises(decode.ClipRangeError, match="the video lasts 8.000 s"):
+    with pytest.raises(decode.ClipRangeError, match=r"the video lasts 8.000 s"):
         read_clip(coded, 9.0, 10.0)
     with pytest.raises(decode.ClipRangeError, match="need 0 <= start < stop"):
         read_clip(coded, 2.0, 1.0)
@@ -81,11 +81,11 @@ def test_unreadable_truncated_and_corrupt_files_raise_typed_errors(coded, tmp_pa
         decode.probe(tmp_path / "absent.mp4")
     junk = tmp_path / "junk.mp4"
     junk.write_bytes(np.random.default_rng(0).integers(0, 256, 20000, dtype=np.uint8).tobytes())
-    with pytest.raises(decode.UnreadableVideoError, match="junk.mp4: not a readable video"):
+    with pytest.raises(decode.UnreadableVideoError, match=r"junk.mp4: not a readable video"):
         read_clip(junk, 0.0, 1.0)
     cut = tmp_path / "cut.mp4"  # moov at the end: a cut file has no index at all
     cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(decode.TruncatedVideoError, match="cut.mp4: the 'mdat' box needs"):
+    with pytest.raises(decode.TruncatedVideoError, match=r"cut.mp4: the 'mdat' box needs"):
         read_clip(cut, 1.0, 2.0)
     assert decode.mp4_truncation(coded) is None and decode.mp4_truncation(cut) is not None
     # garbage over the middle of the frame data (boxes intact): decoding fails there
@@ -94,7 +94,7 @@ def test_unreadable_truncated_and_corrupt_files_raise_typed_errors(coded, tmp_pa
     mid = mdat + (len(data) - mdat) // 3
     broken[mid : mid + 6000] = np.random.default_rng(1).integers(0, 256, 6000, np.uint8).tobytes()
     (tmp_path / "broken.mp4").write_bytes(bytes(broken))
-    with pytest.raises(decode.CorruptVideoError, match="broken.mp4: decoding failed after"):
+    with pytest.raises(decode.CorruptVideoError, match=r"broken.mp4: decoding failed after"):
         read_clip(tmp_path / "broken.mp4", 0.5, 7.5)
 
 
@@ -114,7 +114,7 @@ def test_gap_in_decoded_frames_is_corruption(tmp_path):
         for p in s.encode():
             c.mux(p)
     assert codes(read_clip(path, 3.0, 3.5, DecodeConfig(pre_roll_s=0.0))) == list(range(90, 106))
-    with pytest.raises(decode.CorruptVideoError, match="no decodable frames between 0.967 s"):
+    with pytest.raises(decode.CorruptVideoError, match=r"no decodable frames between 0.967 s"):
         read_clip(path, 0.5, 3.5, DecodeConfig(pre_roll_s=0.0))
 
 

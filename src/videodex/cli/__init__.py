@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from videodex.cli import data, learn
+from videodex.cli import data, learn, video
 from videodex.cli.common import fail
 
 app = typer.Typer(
@@ -24,7 +24,7 @@ sim_app = typer.Typer(
 )
 app.add_typer(data.data_app, name="data")
 app.add_typer(sim_app, name="sim")
-for _cmd in (learn.train, learn.predict, learn.demo):
+for _cmd in (video.clips, video.detect, video.retarget, learn.train, learn.predict, learn.demo):
     app.command()(_cmd)
 
 
@@ -46,9 +46,6 @@ def _coming(name: str, issue: int):
 
 
 for _name, _issue, _help in [
-    ("clips", 7, "EPIC-KITCHENS segments for a task"),
-    ("detect", 7, "hand keypoints of a video"),
-    ("retarget", 7, "videos + annotations -> robot trajectories"),
     ("retarget-hand", 3, "human hand keypoints -> LEAP joints / gripper"),
     ("synth", 6, "render synthetic egocentric human videos with ground truth"),
     ("experiment", 8, "the paper's tables and figures"),

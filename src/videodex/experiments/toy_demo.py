@@ -23,10 +23,10 @@ from videodex.policy.train import train
 
 @dataclasses.dataclass(frozen=True)
 class ToyDemoConfig:
-    n_human: int = 600
-    n_robot: int = 24
-    pretrain_steps: int = 1500
-    finetune_steps: int = 600
+    n_human: int = 400
+    n_robot: int = 16
+    pretrain_steps: int = 800
+    finetune_steps: int = 300
     eval_episodes: int = 100
     encoder: str = "tiny"
     freeze_encoder: bool = False
@@ -101,6 +101,10 @@ def run_toy_demo(
         f"Success = final wrist within 3 cm of the disc, low, and the right grasp.",
         "",
         table,
+        "",
+        "![success rates](success.png)",
+        "",
+        *[f"![{m}](traj_{m}.png)" for m in results],
         "",
         "Training curves: " + ", ".join(f"[{m}](runs/{m}/report.md)" for m in results),
         "",

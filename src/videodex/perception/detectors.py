@@ -94,9 +94,7 @@ def make_detector(kind: DetectorKind | str, **options: Any) -> Detector:
     return _FACTORIES[kind](**options)
 
 
-def scale_to_frame(
-    points_px: np.ndarray, info: VideoInfo | None, frame: np.ndarray
-) -> np.ndarray:
+def scale_to_frame(points_px: np.ndarray, info: VideoInfo | None, frame: np.ndarray) -> np.ndarray:
     """2D points (..., 2) in native video pixels -> pixels of the (resized) decoded frame."""
     if info is None:
         return np.asarray(points_px, dtype=np.float64)

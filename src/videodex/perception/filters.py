@@ -1,16 +1,16 @@
 """From per-frame detections to a clean track of the acting hand (pure numpy, no I/O).
 
-    select      per frame, the acting hand: the wanted side (default right; None = either),
-                the candidate nearest the previous pick (continuity), else the most confident
-    confidence  picks below `min_confidence` are dropped (LOW_CONFIDENCE)
-    outliers    a pick is rejected (OUTLIER) when its metric palm size departs from the clip's
-                median by more than `size_tolerance`, or its 2D wrist jumps away from the
-                median of its neighbours (+-2 frames) by more than `max_jump` palm sizes
-    gaps        runs of missing frames up to `max_gap_s` long, with valid frames on both
-                sides, are filled by linear interpolation (INTERPOLATED); longer ones stay
-                invalid (NaN)
-    low-pass    the paper low-passes the detected hand before retargeting; here a zero-phase
-                2nd-order Butterworth (`cutoff_hz`, no lag) over each run of valid frames
+select      per frame, the acting hand: the wanted side (default right; None = either),
+            the candidate nearest the previous pick (continuity), else the most confident
+confidence  picks below `min_confidence` are dropped (LOW_CONFIDENCE)
+outliers    a pick is rejected (OUTLIER) when its metric palm size departs from the clip's
+            median by more than `size_tolerance`, or its 2D wrist jumps away from the
+            median of its neighbours (+-2 frames) by more than `max_jump` palm sizes
+gaps        runs of missing frames up to `max_gap_s` long, with valid frames on both
+            sides, are filled by linear interpolation (INTERPOLATED); longer ones stay
+            invalid (NaN)
+low-pass    the paper low-passes the detected hand before retargeting; here a zero-phase
+            2nd-order Butterworth (`cutoff_hz`, no lag) over each run of valid frames
 """
 
 from __future__ import annotations

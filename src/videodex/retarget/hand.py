@@ -122,14 +122,14 @@ def retarget(
     if method is Method.OPTIMIZE:
         init = None if q_init is None else np.asarray(q_init)[hand.valid]
         res = hand_solver.solve(v_h, cfg, solver, q_init=init)
-        q[hand.valid] = res.q
+        q[hand.valid], e[hand.valid] = res.q, res.vector_energy
     else:
-        from videodex.retarget import hand_network  # torch-only path, imported on demand
+        from videodex.retarget import hand_network  # imported on demand
 
         net = hand_network.resolve(network)
         q[hand.valid] = net.predict(hand.points[hand.valid])
-    with hand_solver.torch_threads(1):
-        e[hand.valid] = hand_energy.frame_energy(q[hand.valid], v_h, cfg, include_reg=False)
+        with hand_solver.torch_threads(1):
+            e[hand.valid] = hand_energy.frame_energy(q[hand.valid], v_h, cfg, include_reg=False)
     q = leap_hand.clip_to_limits(fill_invalid(q, hand.valid))
     return RetargetResult(q, hand.valid, e, robot, method)
 

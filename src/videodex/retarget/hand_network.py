@@ -65,7 +65,7 @@ class Gradient(enum.StrEnum):
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    steps: int = 30000
+    steps: int = 15000
     batch: int = 2048
     lr: float = 2e-3
     n_prior: int = 200_000

@@ -8,8 +8,8 @@ normal, z forward), sized to `REFERENCE_HAND_SIZE`, i.e. what `canonicalize` ret
 lengths and MCP positions of the real hand in hand_video) with joint angles drawn around a
 grasp synergy (one closure value per hand plus per-finger and per-joint noise), within human
 ranges (MCP flexion -0.35..1.6 rad, PIP 0..1.9, DIP ~0.7 PIP, abduction +-0.3; thumb CMC
-abduction / opposition / flexion, MCP, IP), and a share of pinches (thumb tip near a finger tip)
-kept by rejection. Used as the training corpus of the distilled network.
+abduction -0.6..1 rad / opposition / flexion, MCP, IP), finger lengths varied +-15 % and MCPs
++-4 mm, and a share of pinches (thumb tip near a finger tip) kept by rejection. Used as the training corpus of the distilled network.
 
 `hands_from_robot`: keypoints whose key vectors are exactly c * (robot key vectors) for robot
 poses q (tips = c (tip_robot - robot_palm)); MCPs at fixed reference places on the palm so the
@@ -62,7 +62,7 @@ def _chain(base: np.ndarray, z: np.ndarray, flex_axis: np.ndarray, angles: np.nd
     pts, p, total = [], base, np.zeros(len(base))
     for k, length in enumerate(bones):
         total = total + angles[:, k]
-        p = p + length * _rotate(z, flex_axis, total)
+        p = p + np.asarray(length)[..., None] * _rotate(z, flex_axis, total)
         pts.append(p)
     return np.stack(pts, axis=1)
 
@@ -76,10 +76,12 @@ def _articulate(params: dict[str, np.ndarray]) -> np.ndarray:
         x = _unit(_X - (d @ _X)[:, None] * d)
         z = _rotate(d, x, params["abd"][:, f])
         y = np.cross(z, x)
-        base = np.broadcast_to(MCP[f], (n, 3))
+        base = MCP[f] + params["mcp_jitter"][:, f]
         # flexion about y moves z towards x (palmar)
         out[:, 5 + 4 * f] = base
-        out[:, 6 + 4 * f : 9 + 4 * f] = _chain(base, z, y, params["flex"][:, f], FINGER_BONES[f])
+        out[:, 6 + 4 * f : 9 + 4 * f] = _chain(
+            base, z, y, params["flex"][:, f], [b * params["length"][:, f] for b in FINGER_BONES[f]]
+        )
     # thumb: base direction swung away from the index (abduction), flexing towards the palm,
     # with the flexion plane turned from palmar (+x) towards the little finger by opposition
     d0 = _unit(np.array([0.01, 0.1, 1.0]))
@@ -90,9 +92,11 @@ def _articulate(params: dict[str, np.ndarray]) -> np.ndarray:
         np.cos(params["t_opp"])[:, None] * n_palm - np.sin(params["t_opp"])[:, None] * n_side
     )
     axis = _unit(np.cross(z, towards))
-    cmc = np.broadcast_to(CMC, (n, 3))
+    cmc = CMC + params["mcp_jitter"][:, 4]
     out[:, 1] = cmc
-    out[:, 2:5] = _chain(cmc, z, axis, params["t_flex"], THUMB_BONES)
+    out[:, 2:5] = _chain(
+        cmc, z, axis, params["t_flex"], [b * params["length"][:, 4] for b in THUMB_BONES]
+    )
     return out
 
 
@@ -104,9 +108,13 @@ def _sample_params(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
     dip = np.clip(0.7 * pip + rng.normal(0, 0.15, (n, 4)), -0.1, 1.3)
     t_close = np.clip(closure[:, 0] + rng.normal(0, 0.3, n), 0.0, 1.0)
     return {
+        # hand-to-hand (and detector-to-detector) variation of proportions: finger and thumb
+        # lengths +-15 %, MCP / CMC positions +-4 mm
+        "length": rng.uniform(0.88, 1.15, size=(n, 5)),
+        "mcp_jitter": rng.uniform(-0.004, 0.004, size=(n, 5, 3)),
         "flex": np.stack([mcp, pip, dip], axis=-1),  # (n, 4 fingers, 3 joints)
         "abd": rng.uniform(-0.3, 0.3, size=(n, 4)) * (1 - 0.7 * per_finger),
-        "t_abd": rng.uniform(0.0, 1.0, n),
+        "t_abd": rng.uniform(-0.6, 1.0, n),
         "t_opp": rng.uniform(0.0, 1.2, n) * t_close,
         "t_flex": np.stack(
             [

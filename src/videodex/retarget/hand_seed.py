@@ -38,9 +38,11 @@ def _finger_grid(n_side: int = 6, n_mcp: int = 8, n_pip: int = 6, n_dip: int = 4
 
 
 @functools.cache
-def _grid_tips(dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+def _grid_tips(dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor]:
+    """Grid poses (K, 16), their tips per finger as (4, 3, K) and squared norms (4, 1, K)."""
     grid = torch.as_tensor(_finger_grid(), dtype=dtype)
-    return grid, leap_hand.fingertips(grid)  # (K, 16), (K, 4, 3)
+    tips = leap_hand.fingertips(grid).permute(1, 2, 0).contiguous()  # (4, 3, K)
+    return grid, tips, (tips * tips).sum(1, keepdim=True)
 
 
 def coarse_pass(v_h: Tensor, scales: Tensor, palm: Tensor, starts: int = 1) -> Tensor:
@@ -49,17 +51,16 @@ def coarse_pass(v_h: Tensor, scales: Tensor, palm: Tensor, starts: int = 1) -> T
 
     v_h: (T, 10, 3) human key vectors (m); scales: (10,) c_i; palm: (3,) robot palm point (m).
     Returns (starts, T, 16) starting poses (start k puts every finger at its k-th best)."""
-    grid, tips = _grid_tips(v_h.dtype)
-    target = v_h[:, :4] / scales[:4, None] + palm  # (T, 4, 3) tips wanted, robot m
-    # squared distances |a - b|^2 = |a|^2 - 2 a.b + |b|^2, as (T, 4, K)
-    d = (
-        (target * target).sum(-1)[..., None]
-        - 2 * torch.einsum("tfd,kfd->tfk", target, tips)
-        + (tips * tips).sum(-1).T[None]
+    grid, tips, sq = _grid_tips(v_h.dtype)
+    target = (v_h[:, :4] / scales[:4, None] + palm).transpose(0, 1).contiguous()  # (4, T, 3)
+    # squared distances |a - b|^2 = |a|^2 - 2 a.b + |b|^2 as (4, T, K), without |a|^2
+    # (constant per frame and finger, so it does not change the ranking)
+    d = torch.baddbmm(sq, target, tips, alpha=-2.0)
+    best = (
+        d.argmin(-1)[None] if starts == 1 else d.topk(starts, -1, largest=False)[1].permute(2, 0, 1)
     )
-    best = d.argmin(dim=-1)[None] if starts == 1 else d.topk(starts, -1, largest=False)[1]
-    best = best if starts == 1 else best.permute(2, 0, 1)  # (starts, T, 4)
+    # best: (starts, 4, T) grid indices
     q = torch.empty(starts, v_h.shape[0], leap_hand.DOF, dtype=v_h.dtype)
     for f in range(4):
-        q[..., 4 * f : 4 * f + 4] = grid[best[..., f], 4 * f : 4 * f + 4]
+        q[..., 4 * f : 4 * f + 4] = grid[best[:, f], 4 * f : 4 * f + 4]
     return q

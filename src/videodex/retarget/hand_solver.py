@@ -73,8 +73,8 @@ class SolverConfig:
     step_limit: float = 0.6  # rad, per joint per iteration
     dtype: torch.dtype = torch.float32  # float64 gives the same poses (to ~1e-6 rad), slower
     propagate_rounds: int = 2  # neighbour warm-start rounds (see `_propagate`)
-    propagate_iters: int = 3
-    jump: float = 0.3  # rad: frames jumping more than this from a neighbour are re-tried
+    propagate_iters: int = 2
+    jump: float = 0.5  # rad: frames jumping more than this from a neighbour are re-tried
     threads: int | None = 1  # torch threads while solving (tiny ops: more threads only cost)
 
     def __post_init__(self) -> None:
@@ -88,10 +88,12 @@ class SolverConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SolveResult:
-    """q: (T, 16) rad within limits; energy: (T,) per-frame energy E(q_t) in m^2."""
+    """q: (T, 16) rad within limits; energy: (T,) per-frame energy E(q_t) in m^2 (with the
+    posture prior); vector_energy: (T,) its key-vector part alone (m^2)."""
 
     q: np.ndarray
     energy: np.ndarray
+    vector_energy: np.ndarray
 
 
 class EnergyProblem:
@@ -150,7 +152,7 @@ class EnergyProblem:
         With omega_v the IRLS weights: H = sum_v omega_v c_v^2 (S_v J)^T (S_v J), which is the
         tip Gram matrix J^T J scaled blockwise by M = S^T diag(omega c^2) S (4 x 4 per frame);
         g = -J^T S^T (omega c r)."""
-        n = torch.linalg.vector_norm(r, dim=1)
+        n = torch.sqrt((r * r).sum(1))  # (vector_norm over a middle dim is ~20x slower)
         delta = self.cfg.huber_delta
         w = self.w if idx is None else self.w[idx]
         omega = w * torch.where(n <= delta, torch.ones_like(n), delta / n.clamp_min(1e-300))
@@ -265,7 +267,7 @@ def _multi_start(prob: EnergyProblem, starts: Tensor, solver: SolverConfig) -> T
     big = EnergyProblem(prob.v_h.repeat(k, 1, 1), prob.cfg, starts.dtype)
     q = _lm(big, starts.reshape(k * t, -1), solver.independent_iters, False, solver)
     r, _, _ = big.linearize(q)
-    err = torch.linalg.vector_norm(r[:, :, :4], dim=1).view(k, t, 4)  # palm -> tip f residual
+    err = torch.sqrt((r[:, :, :4] ** 2).sum(1)).view(k, t, 4)  # palm -> tip f residual
     pick = err.argmin(0)  # (T, 4)
     q = q.view(k, t, leap_hand.DOF)
     out = torch.empty(t, leap_hand.DOF, dtype=q.dtype)
@@ -300,8 +302,9 @@ def solve(
         # back to float64, clipped there (a float32 limit can lie just outside the float64 one)
         q64 = leap_hand.clip_to_limits(q.to(torch.float64))
         with torch.no_grad():
-            energy = frame_energy(q64, vh.to(torch.float64), cfg)
-    return SolveResult(q=q64.numpy().copy(), energy=energy.numpy().copy())
+            vec = frame_energy(q64, vh.to(torch.float64), cfg, include_reg=False)
+            energy = vec + posture_prior(q64, cfg)
+    return SolveResult(q64.numpy().copy(), energy.numpy().copy(), vec.numpy().copy())
 
 
 def _solve(prob: EnergyProblem, solver: SolverConfig, q_init: np.ndarray | None, t: int) -> Tensor:

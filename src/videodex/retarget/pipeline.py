@@ -92,8 +92,10 @@ def log_entry(result: ClipResult) -> dict[str, Any]:
         "status": result.status.value,
         "reason": None if result.reason is None else result.reason.value,
         "message": result.message,
-        "stats": {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                  for k, v in result.stats.items()},  # fmt: skip
+        "stats": {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in result.stats.items()
+        },
         "time": time.time(),
     }
 

@@ -32,8 +32,8 @@ from videodex.geometry.errors import GeometryError
 from videodex.geometry.gravity import GravityError, GravityMethod
 from videodex.geometry.signal import resample_rbf
 from videodex.geometry.workspace import sample_augmentation
-from videodex.perception.detectors import Detector, DetectorError, DetectorKind, make_detector
 from videodex.perception.detect import detect_frames
+from videodex.perception.detectors import Detector, DetectorError, DetectorKind, make_detector
 from videodex.perception.filters import TrackConfig
 from videodex.retarget import hand as hand_retarget
 from videodex.retarget.pipeline_wrist import (
@@ -137,6 +137,9 @@ class ClipPipelineConfig:
             "width": self.decode.width,
             "pre_roll_s": self.decode.pre_roll_s,
             "hand_method": self.hand_method.value,
+            "lowpass_hz": self.track.cutoff_hz,
+            "image_size": list(self.image_size),
+            "calibration": self.calibration,
             "augment": self.augment,
             "seed": self.seed,
         }
@@ -190,10 +193,13 @@ def first_image(frame: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return np.ascontiguousarray(cv2.resize(frame, (tw, th), interpolation=cv2.INTER_AREA))
 
 
-def _resample_hand(q: np.ndarray, times: np.ndarray, span: tuple[float, float], n: int):
+def _resample_hand(
+    q: np.ndarray, times: np.ndarray, span: tuple[float, float], n: int
+) -> np.ndarray:
+    """q (T, D) at times (T,) -> (n, D) over span [t0, t1] s, the wrist's span (so both
+    streams of the episode cover the same time)."""
     inside = (times >= span[0] - 1e-9) & (times <= span[1] + 1e-9)
-    out = resample_rbf(np.where(inside[:, None], q, np.nan), n, times=times)
-    return out
+    return resample_rbf(np.where(inside[:, None], q, np.nan), n, times=times)
 
 
 def _run(clip: Clip, cfg: ClipPipelineConfig, stats: dict[str, float]) -> Trajectory:
@@ -240,7 +246,7 @@ def _run(clip: Clip, cfg: ClipPipelineConfig, stats: dict[str, float]) -> Trajec
 
     t = time.perf_counter()
     try:
-        T_c1_ct, odo = camera_track(cfg.camera, frames, track, K)
+        T_c1_ct, _ = camera_track(cfg.camera, frames, track, K)
     except TrackingLostError as e:
         raise _Fail(FailReason.TRACKING_LOST, str(e)) from e
     tracked = np.all(np.isfinite(T_c1_ct.reshape(n_act, -1)), axis=1)

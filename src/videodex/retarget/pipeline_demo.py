@@ -61,7 +61,7 @@ def make_demo_corpus(
     root = Path(root)
     rng = np.random.default_rng(seed)
     K = gopro_default(*size)
-    n = int(round((pre_roll_s + action_s) * fps))
+    n = round((pre_roll_s + action_s) * fps)
     rows, clips, starts = [], {}, {}
     for c in range(n_clips):
         vid = f"P90_{c:02d}"
@@ -76,7 +76,7 @@ def make_demo_corpus(
                 break
         room = textured_room(rng)
         video = folder / f"{vid}.MP4"
-        first = int(round(pre_roll_s * fps))
+        first = round(pre_roll_s * fps)
         with VideoWriter(video, fps, gop=gop, crf=18) as w:
             for i in range(n):
                 grey, depth = render(room, clip.T_world_cam[i], K)

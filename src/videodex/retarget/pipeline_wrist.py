@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from videodex.geometry.gravity import GravityEstimate, GravityError, GravityMethod
+from videodex.geometry.gravity import GravityError, GravityEstimate, GravityMethod
 from videodex.geometry.gravity import estimate_gravity as _estimate
 from videodex.geometry.intrinsics import Intrinsics
 from videodex.geometry.odometry import OdometryResult, hand_exclusion_mask, run_odometry

@@ -1,1 +1,11 @@
-"""videodex.video"""
+"""videodex.video: long videos and their annotations in, decoded clips out.
+
+clips      the `Clip` record every dataset fills; per-task counts, duration histograms
+epic       EPIC-KITCHENS-100 annotation files (segments, verb / noun classes, video info)
+tasks      the configurable mapping from the paper's seven tasks to verb / noun classes
+lookup     video id -> file (EPIC `P01/videos/P01_11.MP4` layout or flat folders)
+decode     PyAV decoding: frame-accurate windows, subsampling, resizing, typed errors
+encode     writing mp4s (overlays, test videos); testvideo: frames that carry their index
+telemetry  GoPro IMU samples aligned to frame times (reading: gopro, gpmf)
+images     still images in and out
+"""

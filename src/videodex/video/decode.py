@@ -147,9 +147,7 @@ def mp4_truncation(path: str | Path) -> str | None:
             if box < 8:
                 return f"a malformed '{kind}' box at byte {pos} (size {box})"
             if pos + box > size:
-                return (
-                    f"the '{kind}' box needs {pos + box} bytes, the file has {size}: truncated"
-                )
+                return f"the '{kind}' box needs {pos + box} bytes, the file has {size}: truncated"
             seen.append(kind)
             pos += box
     if "moov" not in seen:
@@ -294,7 +292,9 @@ def iter_frames(
 def _rgb(frame, w: int, h: int, info: VideoInfo) -> np.ndarray:
     if (w, h) == (info.width, info.height) and (frame.width, frame.height) == (w, h):
         return frame.to_ndarray(format="rgb24")
-    return frame.to_ndarray(width=w, height=h, format="rgb24", interpolation="AREA")
+    # swscale's bilinear filter widens with the scale factor (no aliasing) and is ~1.5x faster
+    # than its area filter here
+    return frame.to_ndarray(width=w, height=h, format="rgb24", interpolation="BILINEAR")
 
 
 def _check_end(path, info, start, stop, last_t, tol, period) -> None:

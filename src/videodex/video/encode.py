@@ -38,7 +38,9 @@ class VideoWriter:
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.with_name(f".{self.path.stem}.{uuid.uuid4().hex[:8]}{self.path.suffix}")
+        self._tmp = self.path.with_name(
+            f".{self.path.stem}.{uuid.uuid4().hex[:8]}{self.path.suffix}"
+        )
         self.fps = Fraction(fps).limit_denominator(1001)
         self.codec, self.crf, self.gop = codec, crf, gop
         if codec not in av.codecs_available:

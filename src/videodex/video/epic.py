@@ -43,7 +43,7 @@ class AnnotationError(ValueError):
 
 
 def parse_timestamp(text: str) -> float:
-    """"HH:MM:SS.ff" (or "MM:SS.ff", or plain seconds) -> seconds."""
+    """ "HH:MM:SS.ff" (or "MM:SS.ff", or plain seconds) -> seconds."""
     parts = text.strip().split(":")
     if not 1 <= len(parts) <= 3 or any(p == "" for p in parts):
         raise ValueError(f"timestamp {text!r}: expected HH:MM:SS.ff")
@@ -97,7 +97,7 @@ def _int(value: str | None, default: int = -1) -> int:
 
 
 def _int_list(text: str) -> tuple[int, ...]:
-    """"[1, 2]" -> (1, 2)."""
+    """ "[1, 2]" -> (1, 2)."""
     inner = text.strip()
     if not (inner.startswith("[") and inner.endswith("]")):
         raise ValueError(f"expected a list like [1, 2], got {text!r}")

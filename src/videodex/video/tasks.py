@@ -181,7 +181,9 @@ def mapping_from_dict(d: dict[str, Any], base: TaskMapping | None = None) -> Tas
         try:
             task = Task(name)
         except ValueError as e:
-            raise TaskMappingError(f"unknown task {name!r}; one of {[t.value for t in Task]}") from e
+            raise TaskMappingError(
+                f"unknown task {name!r}; one of {[t.value for t in Task]}"
+            ) from e
         if not isinstance(spec, dict) or not isinstance(spec.get("rules"), list):
             raise TaskMappingError(f"task {name!r}: expected a table with a list 'rules'")
         try:

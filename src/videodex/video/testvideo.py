@@ -50,6 +50,4 @@ def write_coded_video(
     gop: int | None = 12,
 ) -> Path:
     """An mp4 of n_frames coded frames at fps (key frame every `gop` frames)."""
-    return write_video(
-        path, (coded_frame(i, width, height) for i in range(n_frames)), fps, gop=gop
-    )
+    return write_video(path, (coded_frame(i, width, height) for i in range(n_frames)), fps, gop=gop)

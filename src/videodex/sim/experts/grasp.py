@@ -35,14 +35,14 @@ LEAP_PRESHAPE[12:16] = (0.6, 0.3, 0.0, 0.0)
 class LeapGrasp:
     """Wrist offsets of the LEAP cage grasp relative to the object's centre, in the grasp yaw
     frame (m): back (along -fingers), side (towards the ring finger), and the wrist height
-    above the object's top, with the top clipped into [top_min, top_max] above the table."""
+    above the object's top (a top lower than `top_min` above the table counts as top_min)."""
 
-    back: float = 0.135
+    back: float = 0.14
     side: float = 0.02
-    above_top: float = 0.0
+    above_top: float = 0.02
     top_min: float = 0.03
-    top_max: float = 0.07
     pitch: float = 0.0  # rad, fingers tipped down about the object's centre
+    grip_ahead: float = 0.13  # m, where the closed cage holds the object, ahead of the wrist
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,12 +84,8 @@ def yaw_wrist(pos: np.ndarray, yaw: float) -> np.ndarray:
 def pitch_about(wrist: np.ndarray, pivot: np.ndarray, pitch: float) -> np.ndarray:
     """Tip the fingers down by `pitch` rad (about the wrist's y axis) around `pivot` (3,) m."""
     pos, rot = wrist_to_pose(wrist)
-    axis = rot[:, 1]  # wrist y
-    tip = exp_so3(axis * -pitch) if False else exp_so3(-axis * pitch)
-    new_rot = exp_so3(axis * pitch) @ rot
-    del tip
-    new_pos = pivot + exp_so3(axis * pitch) @ (pos - pivot)
-    return pose_to_wrist(new_pos, new_rot)
+    turn = exp_so3(-pitch * rot[:, 1])  # about the wrist y axis, fingers (x) towards z (palm)
+    return pose_to_wrist(pivot + turn @ (pos - pivot), turn @ rot)
 
 
 def _rot2(yaw: float, v: tuple[float, float]) -> np.ndarray:
@@ -99,12 +95,14 @@ def _rot2(yaw: float, v: tuple[float, float]) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class GraspPlan:
-    """The wrist at the grasp (6,), the grasp yaw (rad), hand pre-shape and closed (H,)."""
+    """The wrist at the grasp (6,), the grasp yaw (rad), hand pre-shape and closed (H,), and
+    `grip` (3,) m: where the object's centre sits in the closed hand (the pivot for turns)."""
 
     wrist: np.ndarray
     yaw: float
     pre: np.ndarray
     closed: np.ndarray
+    grip: np.ndarray
 
 
 def grasp_plan(
@@ -128,18 +126,31 @@ def grasp_plan(
     top = centre[2] + obj.high[2] - TABLE_Z
     if Embodiment(embodiment) is Embodiment.LEAP:
         off = _rot2(yaw, (-leap.back + jitter[0], -leap.side + jitter[1]))
-        z = TABLE_Z + float(np.clip(top, leap.top_min, leap.top_max)) + leap.above_top
+        z = TABLE_Z + max(top, leap.top_min) + leap.above_top
         pos = np.array([centre[0] + off[0], centre[1] + off[1], z + jitter[2]])
         wrist = yaw_wrist(pos, yaw)
         if leap.pitch:
             wrist = pitch_about(wrist, np.array([centre[0], centre[1], pos[2]]), leap.pitch)
         hand = LEAP_CAGE if closed is None else closed
-        return GraspPlan(wrist, yaw, LEAP_PRESHAPE.copy(), np.asarray(hand, float).copy())
+        grip = pos[:2] + _rot2(yaw, (leap.grip_ahead, leap.side))
+        return GraspPlan(
+            wrist,
+            yaw,
+            LEAP_PRESHAPE.copy(),
+            np.asarray(hand, float).copy(),
+            np.array([grip[0], grip[1], centre[2]]),
+        )
     tcp = max(TABLE_Z + gripper.tcp_min, TABLE_Z + top - gripper.depth)
     off = _rot2(yaw, (jitter[0], jitter[1]))
     pos = np.array([centre[0] + off[0], centre[1] + off[1], tcp + gripper.finger_z + jitter[2]])
     # the gripper closes along its y axis: turn a quarter so it squeezes the short side
-    return GraspPlan(yaw_wrist(pos, _wrap(yaw + math.pi / 2)), yaw, np.ones(1), np.zeros(1))
+    return GraspPlan(
+        yaw_wrist(pos, _wrap(yaw + math.pi / 2)),
+        yaw,
+        np.ones(1),
+        np.zeros(1),
+        np.array([pos[0], pos[1], centre[2]]),
+    )
 
 
 def _wrap(a: float) -> float:

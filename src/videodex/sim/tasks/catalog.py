@@ -60,7 +60,7 @@ CYAN = (0.3, 0.85, 0.95, 1.0)
 MAROON = (0.45, 0.05, 0.1, 1.0)
 OLIVE = (0.45, 0.45, 0.1, 1.0)
 
-# Graspable objects (pick, place): small enough for the LEAP cage grasp and the 85 mm gripper.
+# Graspable objects (pick, place): 4-11 cm tall, 3.5-7 cm across (LEAP cage grasp, 85 mm gripper).
 PICK_TRAIN = (
     box("red_cube", 0.025, 0.025, 0.025, 0.10, RED),
     box("blue_block", 0.02, 0.035, 0.025, 0.12, BLUE),
@@ -68,8 +68,8 @@ PICK_TRAIN = (
     cylinder("yellow_cup", 0.032, 0.035, 0.10, YELLOW),
     box("orange_brick", 0.03, 0.02, 0.02, 0.15, ORANGE),
     cylinder("purple_bottle", 0.022, 0.05, 0.12, PURPLE),
-    box("white_soap", 0.035, 0.022, 0.013, 0.09, WHITE),
-    cylinder("teal_puck", 0.035, 0.015, 0.08, TEAL),
+    box("white_box", 0.025, 0.02, 0.03, 0.09, WHITE),
+    cylinder("teal_jar", 0.03, 0.025, 0.11, TEAL),
 )
 PICK_TEST = (
     box("grey_bar", 0.016, 0.045, 0.02, 0.08, GREY),
@@ -77,5 +77,55 @@ PICK_TEST = (
     cylinder("lime_tall_can", 0.028, 0.055, 0.2, LIME),
     box("navy_small_cube", 0.018, 0.018, 0.018, 0.05, NAVY),
     box("magenta_heavy_block", 0.026, 0.026, 0.026, 0.3, MAGENTA),
-    dumbbell("cyan_dumbbell", 0.017, 0.03, 0.1, CYAN),
+    dumbbell("cyan_dumbbell", 0.02, 0.03, 0.1, CYAN),
+)
+
+
+def tee(name: str, mass: float, rgba):
+    """A T-shaped block lying flat: a bar along y and a stem along +x."""
+    return ObjectSpec(
+        name,
+        (Part("box", (0.018, 0.05, 0.022)), Part("box", (0.025, 0.015, 0.022), (0.04, 0.0, 0.0))),
+        mass,
+        tuple(rgba),
+    )
+
+
+def ell(name: str, mass: float, rgba):
+    """An L-shaped block lying flat."""
+    return ObjectSpec(
+        name,
+        (Part("box", (0.018, 0.05, 0.022)), Part("box", (0.03, 0.015, 0.022), (0.045, 0.035, 0.0))),
+        mass,
+        tuple(rgba),
+    )
+
+
+def stepped(name: str, mass: float, rgba):
+    """A long block with a smaller block on one end (stairs)."""
+    return ObjectSpec(
+        name,
+        (Part("box", (0.02, 0.05, 0.015)), Part("box", (0.02, 0.02, 0.012), (0.0, 0.03, 0.027))),
+        mass,
+        tuple(rgba),
+    )
+
+
+# Objects with a clear heading (not round, not square) for rotate.
+ROTATE_TRAIN = (
+    box("red_bar", 0.02, 0.05, 0.025, 0.12, RED),
+    box("blue_plank", 0.018, 0.06, 0.02, 0.1, BLUE),
+    box("green_block", 0.025, 0.04, 0.03, 0.14, GREEN),
+    tee("yellow_tee", 0.12, YELLOW),
+    dumbbell("orange_dumbbell", 0.02, 0.03, 0.12, ORANGE),
+    box("purple_brick", 0.022, 0.045, 0.026, 0.16, PURPLE),
+    box("white_remote", 0.017, 0.055, 0.02, 0.09, WHITE),
+    stepped("teal_steps", 0.11, TEAL),
+)
+ROTATE_TEST = (
+    box("pink_long_bar", 0.016, 0.065, 0.02, 0.1, PINK),
+    ell("brown_ell", 0.13, BROWN),
+    box("lime_wide_block", 0.03, 0.045, 0.025, 0.15, LIME),
+    mug("navy_big_mug", 0.032, 0.045, 0.2, NAVY),
+    dumbbell("gold_dumbbell", 0.022, 0.035, 0.2, GOLD),
 )

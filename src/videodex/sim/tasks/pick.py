@@ -68,6 +68,7 @@ class PickTask(SimTask):
     train_variants = catalog.PICK_TRAIN
     test_variants = catalog.PICK_TEST
     regions = PICK_REGIONS
+    leap_grasp: ClassVar[g.LeapGrasp | None] = None  # None: the default cage grasp
 
     def build(self, spec: mujoco.MjSpec, variant: ObjectSpec) -> None:
         add_object(spec, variant, OBJECT)
@@ -94,7 +95,9 @@ class PickTask(SimTask):
         st = episode.state
         centre = np.array([*st["object_xy"], TABLE_Z + variant.half_height])
         jitter = rng.normal(0.0, [0.003, 0.003, 0.002])
-        gp = g.grasp_plan(variant, centre, st["object_yaw"], episode.embodiment, jitter)
+        gp = g.grasp_plan(
+            variant, centre, st["object_yaw"], episode.embodiment, jitter, leap=self.leap_grasp
+        )
         keys = grasp_and_lift_keys(start, gp, rng)
         wrist, hand = keyframe_path(keys, rng, Style())
         return ExpertPlan(wrist, hand)
