@@ -94,30 +94,34 @@ def timed(fn, repeats: int) -> tuple[object, float, float]:
 
 
 def slsqp_baseline(v_h: np.ndarray, cfg: hand_energy.EnergyConfig) -> tuple[np.ndarray, float]:
-    """Per-frame SLSQP (the common per-frame approach), warm-started from the previous frame."""
+    """Per-frame SLSQP (the common per-frame approach), warm-started from the previous frame;
+    the same energy with autograd gradients, one torch thread. Returns q and s per frame."""
     from scipy.optimize import minimize
 
     bounds = list(zip(leap_hand.LOWER, leap_hand.UPPER, strict=True))
     q_prev = hand_energy.REST_Q.copy()
     out = np.zeros((len(v_h), 16))
+
+    def energy_and_grad(x: np.ndarray, vt: torch.Tensor) -> tuple[float, np.ndarray]:
+        qt = torch.as_tensor(x).requires_grad_(True)
+        e = hand_energy.frame_energy(qt, vt, cfg)
+        (g,) = torch.autograd.grad(e, qt)
+        return float(e.detach()), g.numpy()
+
     t0 = time.perf_counter()
     with hand_solver.torch_threads(1):
-        _slsqp_loop(v_h, cfg, bounds, q_prev, out, minimize)
+        for t in range(len(v_h)):
+            res = minimize(
+                energy_and_grad,
+                q_prev,
+                args=(torch.as_tensor(v_h[t]),),
+                jac=True,
+                method="SLSQP",
+                bounds=bounds,
+                options={"maxiter": 100},
+            )
+            out[t] = q_prev = np.clip(res.x, leap_hand.LOWER, leap_hand.UPPER)
     return out, (time.perf_counter() - t0) / len(v_h)
-
-
-def _slsqp_loop(v_h, cfg, bounds, q_prev, out, minimize) -> None:
-    for t in range(len(v_h)):
-        vt = torch.as_tensor(v_h[t])
-
-        def f(x: np.ndarray, vt: torch.Tensor = vt) -> tuple[float, np.ndarray]:
-            qt = torch.as_tensor(x).requires_grad_(True)
-            e = hand_energy.frame_energy(qt, vt, cfg)
-            (g,) = torch.autograd.grad(e, qt)
-            return float(e.detach()), g.numpy()
-
-        res = minimize(f, q_prev, jac=True, method="SLSQP", bounds=bounds, options={"maxiter": 100})
-        out[t] = q_prev = np.clip(res.x, leap_hand.LOWER, leap_hand.UPPER)
 
 
 def main() -> None:

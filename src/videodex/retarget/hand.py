@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from videodex.data.trajectory import Embodiment
 from videodex.retarget import gripper_map, hand_energy, hand_solver, human_hand
 from videodex.robots import leap_hand
 from videodex.robots.leap_hand import HandSide
+
+if TYPE_CHECKING:
+    from videodex.retarget.hand_network import HandNetwork
 
 
 class Method(enum.StrEnum):
@@ -91,7 +95,7 @@ def retarget(
     energy: hand_energy.EnergyConfig | None = None,
     solver: hand_solver.SolverConfig | None = None,
     gripper: gripper_map.GripperMapConfig | None = None,
-    network: object | str | Path | None = None,
+    network: HandNetwork | str | Path | None = None,
     invalid: InvalidFrames | str = InvalidFrames.RAISE,
     q_init: np.ndarray | None = None,
 ) -> RetargetResult:

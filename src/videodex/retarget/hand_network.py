@@ -5,7 +5,8 @@ labels by minimising the retargeting energy of `hand_energy` directly:
 
     loss = mean_b E(f(x_b); v^h(x_b))        (x: canonical keypoints, v^h: their key vectors)
 
-through the differentiable torch FK of `leap_hand`. Input: the 20 non-wrist keypoints of a
+with dE/dq from the FK's analytic Jacobian (`Gradient.ANALYTIC`, equal to autograd through the
+torch FK, `Gradient.AUTOGRAD`, and about 10x cheaper). Input: the 20 non-wrist keypoints of a
 `canonicalize`d hand (hand frame, reference size; 60 numbers, scaled by 10); output:
 q = lower + (upper - lower) * sigmoid(z), so joint limits hold by construction.
 
@@ -14,8 +15,11 @@ plus real MediaPipe detections where given (the packaged checkpoint used the fir
 `hand_video`, leaving the rest of the video for the benchmark).
 
 Checkpoints: one torch file with plain types and tensors only (`torch.load(weights_only=True)`):
-format tag, network config, energy config, training config, corpus description, state dict.
-Regenerate the packaged one with `python -m videodex.retarget.hand_network --help`.
+format tag, network config, energy config, training config, corpus description, state dict
+(float16, 170 KB). Regenerate the packaged one (about 35 min on 2 busy cores) with
+
+    python -m videodex.retarget.hand_network \
+        --real-keypoints benchmarks/data/hand_video_keypoints.npy --real-frames 300
 """
 
 from __future__ import annotations
@@ -107,13 +111,12 @@ class HandNetwork(nn.Module):
         return self.lo + self.span * torch.sigmoid(self.head(self.body(x)))
 
     @torch.no_grad()
-    def predict(
-        self, points: np.ndarray, batch: int = 65536, threads: int | None = 1
-    ) -> np.ndarray:
+    def predict(self, points: np.ndarray, batch: int = 4096, threads: int | None = 1) -> np.ndarray:
         """Canonical keypoints (B, 21, 3) -> q (B, 16) float64 rad, clipped to the limits.
 
-        threads: torch threads for the forward pass (None: leave torch's setting); one is the
-        fastest on a busy 2-core machine."""
+        batch: frames per forward pass (4096 keeps activations in cache). threads: torch threads
+        for the forward pass (None: leave torch's setting); one is the fastest on a busy 2-core
+        machine."""
         pts = np.asarray(points, dtype=np.float32)
         if pts.ndim != 3 or pts.shape[1:] != (21, 3):
             raise HandNetworkError(f"points must be (B, 21, 3), got {pts.shape}")

@@ -129,3 +129,10 @@ ROTATE_TEST = (
     mug("navy_big_mug", 0.032, 0.045, 0.2, NAVY),
     dumbbell("gold_dumbbell", 0.022, 0.035, 0.2, GOLD),
 )
+
+PLACE_TRAIN = (
+    *PICK_TRAIN,
+    box("pink_block", 0.022, 0.03, 0.025, 0.1, PINK),
+    cylinder("gold_can", 0.024, 0.035, 0.12, GOLD),
+)
+PLACE_TEST = PICK_TEST

@@ -53,8 +53,9 @@ class RotateTask(PickTask):
     test_variants = catalog.ROTATE_TEST
     regions = ROTATE_REGIONS
     lift_range: ClassVar[tuple[float, float]] = (0.025, 0.035)  # m
-    turn_range: ClassVar[tuple[float, float]] = (55.0, 80.0)  # deg
-    turn_weight: ClassVar[tuple[float, float]] = (1.3, 1.7)
+    turn_range: ClassVar[tuple[float, float]] = (65.0, 85.0)  # deg
+    turn_weight: ClassVar[tuple[float, float]] = (1.8, 2.2)
+    turn_sign: ClassVar[float] = -1.0  # 0: towards the centre line; +-1: always that way
 
     def metrics(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]):
         obj = self.variant(state["variant"])
@@ -86,6 +87,8 @@ class RotateTask(PickTask):
         )
         # turn towards the centre line: the hand's yaw heads back towards 0
         sign = -np.sign(gp.yaw) if abs(gp.yaw) > 0.1 else rng.choice([-1.0, 1.0])
+        if self.turn_sign:
+            sign = self.turn_sign
         turn = sign * math.radians(rng.uniform(*self.turn_range))
         s_wrist, s_hand = start[:6].astype(float), start[6:].astype(float)
         above = gp.wrist.copy()
