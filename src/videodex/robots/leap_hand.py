@@ -193,8 +193,10 @@ def _chain(q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     n = int(np.prod(batch)) if batch else 1
     qf = torch.index_select(q.reshape(n, DOF), 1, k_["to_chain"])
     qf = qf.reshape(n, 4, 4).permute(1, 2, 0)  # (4, 4, B)
-    s = torch.sin(qf).repeat_interleave(3, dim=-1)[..., None]  # (4, 4, B*3, 1)
-    vers = (1 - torch.cos(qf)).repeat_interleave(3, dim=-1)[..., None]
+    # sin / versine per row of the stacked rotations, materialised as (4, 4, B*3, 3): addcmul
+    # with a broadcast operand is several times slower than with a contiguous one
+    s = torch.sin(qf).repeat_interleave(9, dim=-1).view(4, 4, n * 3, 3)
+    vers = (1 - torch.cos(qf)).repeat_interleave(9, dim=-1).view(4, 4, n * 3, 3)
     r = c["palm_r"].expand(4, n, 3, 3).reshape(4, n * 3, 3)
     p = c["palm_p"].expand(4, n, 3)
     pos, axes = [], []

@@ -87,9 +87,10 @@ class ObjectSpec:
     mass: float
     rgba: tuple[float, float, float, float]
     friction: float = 1.0
+    rolling: float = 0.0  # m, rolling friction (balls, rollers); > 0 switches on condim 6
 
     def __post_init__(self) -> None:
-        if not self.parts or self.mass <= 0 or not 0 < self.friction <= 3:
+        if not self.parts or self.mass <= 0 or not 0 < self.friction <= 3 or self.rolling < 0:
             raise ObjectSpecError(f"object {self.name!r}: need parts, mass > 0, friction in (0, 3]")
 
     @property
@@ -131,7 +132,7 @@ def add_object(
 ) -> str:
     """Add `obj` as a free body named `body_name` (free joint `{body_name}_free`); returns the
     joint name. Parts share the mass in proportion to their volume; contacts use condim 4 (adds
-    torsional friction so grasped objects do not spin)."""
+    torsional friction so grasped objects do not spin), 6 for objects with rolling friction."""
     body = spec.worldbody.add_body(name=body_name, pos=list(pos))
     body.add_freejoint(name=f"{body_name}_free")
     vols = np.array([p.volume() for p in obj.parts])
@@ -143,8 +144,8 @@ def add_object(
             pos=list(part.pos),
             mass=float(obj.mass * v / vols.sum()),
             rgba=list(obj.rgba),
-            friction=[obj.friction, 0.01, 0.0002],
-            condim=4,
+            friction=[obj.friction, 0.01, max(obj.rolling, 0.0002)],
+            condim=6 if obj.rolling > 0 else 4,
         )
     return f"{body_name}_free"
 

@@ -43,6 +43,8 @@ class LeapGrasp:
     top_min: float = 0.03
     pitch: float = 0.0  # rad, fingers tipped down about the object's centre
     grip_ahead: float = 0.13  # m, where the closed cage holds the object, ahead of the wrist
+    carry_ahead: float = 0.055  # m, where a lifted object hangs in the cage, ahead of the wrist
+    carry_below: float = 0.06  # m, and below the wrist
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,13 +98,15 @@ def _rot2(yaw: float, v: tuple[float, float]) -> np.ndarray:
 @dataclasses.dataclass(frozen=True)
 class GraspPlan:
     """The wrist at the grasp (6,), the grasp yaw (rad), hand pre-shape and closed (H,), and
-    `grip` (3,) m: where the object's centre sits in the closed hand (the pivot for turns)."""
+    `grip` (3,) m: where the object's centre sits in the closed hand on the table (the pivot for
+    turns), `carry` (3,) m: the object's centre relative to the wrist position once lifted."""
 
     wrist: np.ndarray
     yaw: float
     pre: np.ndarray
     closed: np.ndarray
     grip: np.ndarray
+    carry: np.ndarray
 
 
 def grasp_plan(
@@ -133,12 +137,14 @@ def grasp_plan(
             wrist = pitch_about(wrist, np.array([centre[0], centre[1], pos[2]]), leap.pitch)
         hand = LEAP_CAGE if closed is None else closed
         grip = pos[:2] + _rot2(yaw, (leap.grip_ahead, leap.side))
+        carry = _rot2(yaw, (leap.carry_ahead, leap.side))
         return GraspPlan(
             wrist,
             yaw,
             LEAP_PRESHAPE.copy(),
             np.asarray(hand, float).copy(),
             np.array([grip[0], grip[1], centre[2]]),
+            np.array([carry[0], carry[1], -leap.carry_below]),
         )
     tcp = max(TABLE_Z + gripper.tcp_min, TABLE_Z + top - gripper.depth)
     off = _rot2(yaw, (jitter[0], jitter[1]))
@@ -150,6 +156,7 @@ def grasp_plan(
         np.ones(1),
         np.zeros(1),
         np.array([pos[0], pos[1], centre[2]]),
+        np.array([0.0, 0.0, centre[2] - pos[2]]),
     )
 
 

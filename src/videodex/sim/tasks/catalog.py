@@ -136,3 +136,39 @@ PLACE_TRAIN = (
     cylinder("gold_can", 0.024, 0.035, 0.12, GOLD),
 )
 PLACE_TEST = PICK_TEST
+
+
+def ball(name: str, r: float, mass: float, rgba):
+    """A ball with some rolling resistance (a soft ball on a wooden table)."""
+    return ObjectSpec(name, (Part("sphere", (r,)),), mass, tuple(rgba), rolling=0.002)
+
+
+def roller(name: str, r: float, half_len: float, mass: float, rgba):
+    """An egg-like ellipsoid lying on the table along y (it rolls when pushed along x)."""
+    return ObjectSpec(name, (Part("ellipsoid", (r, half_len, r)),), mass, tuple(rgba), rolling=0.002)
+
+
+PUSH_TRAIN = (
+    box("red_box", 0.025, 0.025, 0.025, 0.12, RED),
+    box("blue_slab", 0.03, 0.04, 0.02, 0.15, BLUE),
+    cylinder("green_tin", 0.03, 0.03, 0.12, GREEN),
+    cylinder("yellow_tube", 0.02, 0.05, 0.08, YELLOW),
+    ball("orange_ball", 0.03, 0.06, ORANGE),
+    ball("purple_marble", 0.022, 0.05, PURPLE),
+    roller("white_egg", 0.025, 0.04, 0.06, WHITE),
+    box("teal_brick", 0.02, 0.05, 0.025, 0.15, TEAL),
+    cylinder("pink_jar", 0.035, 0.035, 0.18, PINK),
+    box("brown_crate", 0.035, 0.035, 0.03, 0.2, BROWN),
+    dumbbell("lime_dumbbell", 0.02, 0.03, 0.1, LIME),
+    tee("navy_tee", 0.1, NAVY),
+    cylinder("gold_puck", 0.035, 0.02, 0.08, GOLD),
+    box("grey_cube", 0.02, 0.02, 0.02, 0.05, GREY),
+)
+PUSH_TEST = (
+    ball("cyan_big_ball", 0.04, 0.1, CYAN),
+    box("maroon_heavy_box", 0.03, 0.03, 0.03, 0.4, MAROON),
+    cylinder("olive_tall_can", 0.025, 0.06, 0.15, OLIVE),
+    ell("magenta_ell", 0.12, MAGENTA),
+    roller("white_long_roller", 0.02, 0.06, 0.07, WHITE),
+    box("red_flat_box", 0.045, 0.03, 0.015, 0.1, RED),
+)

@@ -5,8 +5,8 @@ the table, the others parked out of sight). Initial state: the object on one sid
 centre line (train x [0.49, 0.57] m, |y| in [0.06, 0.14] m), the container on the other
 (x [0.50, 0.58] m, |y| in [0.10, 0.16] m); test locations spread 2 cm wider. Train containers: a
 plate, a pan and a pot; test containers: a bowl, a small plate and a wide pan in other colours.
-Success: at the end the object's centre lies over the container's inside (3 cm margin) and below
-its rim top + 3 cm, and the hand no longer holds it (it rests: speed < 5 cm/s).
+Success: at the end the object's centre lies over the container's inside (2.5 cm margin) and below
+with its lowest point below the rim's top, at rest (speed < 5 cm/s).
 Expert: grasp and lift over the rim, carry over the container, lower, open, back off.
 """
 
@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 
-from videodex.data.trajectory import Embodiment, Task
+from videodex.data.trajectory import Task
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
 from videodex.sim.objects import ObjectSpec, Split, add_object
@@ -36,7 +36,7 @@ CONTAINERS = {
     Split.TRAIN: (
         ContainerSpec("white_plate", "plate", 0.1, 0.015, (0.95, 0.95, 0.95, 1)),
         ContainerSpec("black_pan", "pan", 0.1, 0.035, (0.15, 0.15, 0.15, 1)),
-        ContainerSpec("steel_pot", "pot", 0.09, 0.07, (0.7, 0.7, 0.72, 1)),
+        ContainerSpec("steel_pot", "pot", 0.1, 0.06, (0.7, 0.7, 0.72, 1)),
     ),
     Split.TEST: (
         ContainerSpec("blue_bowl", "bowl", 0.08, 0.045, (0.2, 0.35, 0.8, 1)),
@@ -44,7 +44,7 @@ CONTAINERS = {
         ContainerSpec("red_wide_pan", "pan", 0.115, 0.03, (0.6, 0.1, 0.1, 1)),
     ),
 }
-MARGIN = 0.03  # m
+MARGIN = 0.025  # m
 
 
 def _box(split: Split, key: str) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -103,7 +103,7 @@ class PlaceTask(SimTask):
         adr = model.joint(f"{OBJECT}_free").dofadr[0]
         return {
             "dist_xy": float(np.linalg.norm(pos[:2] - np.asarray(state["container_xy"]))),
-            "height": float(pos[2] - TABLE_Z),
+            "bottom": float(pos[2] - TABLE_Z - self.variant(state["variant"]).half_height),
             "speed": float(np.linalg.norm(data.qvel[adr : adr + 3])),
             "inner_radius": c.inner_radius,
             "rim": c.rim_height,
@@ -113,7 +113,7 @@ class PlaceTask(SimTask):
         m = self.metrics(model, data, state)
         return (
             m["dist_xy"] <= m["inner_radius"] - MARGIN
-            and m["height"] <= m["rim"] + 0.03
+            and m["bottom"] <= m["rim"]
             and m["speed"] < 0.05
         )
 
@@ -125,16 +125,15 @@ class PlaceTask(SimTask):
         centre = np.array([*st["object_xy"], TABLE_Z + variant.half_height])
         jitter = rng.normal(0.0, [0.003, 0.003, 0.002])
         gp = g.grasp_plan(variant, centre, st["object_yaw"], episode.embodiment, jitter)
-        leap = episode.embodiment is Embodiment.LEAP
-        hang = 0.04 if leap else 0.0  # the LEAP cage lets the object sink ~4 cm when lifted
-        clear = c.rim_height + hang + rng.uniform(0.05, 0.07)
+        # carried: the object's bottom `clear` above the rim; released 1-2 cm above it
+        bottom = -gp.carry[2] + variant.half_height  # wrist height above the object's bottom
         lifted = gp.wrist.copy()
-        lifted[2] += clear
+        lifted[2] = TABLE_Z + c.rim_height + rng.uniform(0.05, 0.07) + bottom
         target = np.asarray(st["container_xy"], float) + rng.normal(0.0, 0.005, size=2)
         over = lifted.copy()
-        over[:2] += target - gp.grip[:2]
+        over[:2] = target - gp.carry[:2]
         low = over.copy()
-        low[2] -= rng.uniform(0.02, 0.03)
+        low[2] = TABLE_Z + c.rim_height + rng.uniform(0.01, 0.02) + bottom
         away = low.copy()
         away[2] += rng.uniform(0.06, 0.09)
         s_wrist, s_hand = start[:6].astype(float), start[6:].astype(float)
