@@ -66,7 +66,7 @@ class SolverConfig:
     """Iteration counts and Levenberg-Marquardt settings."""
 
     independent_iters: int = 6
-    coupled_iters: int = 4
+    coupled_iters: int = 3
     damping: float = 0.1  # initial LM damping, relative to diag(H)
     tol: float = 1e-4  # rad: a frame whose accepted step is smaller has converged
     starts: int = 1  # grid starts per finger (> 1: multi-start, costs ~starts x more)
@@ -195,8 +195,10 @@ def _neighbours(q: Tensor) -> tuple[Tensor, Tensor]:
     return nb_sum, cnt
 
 
-def _lm(prob: EnergyProblem, q: Tensor, iters: int, coupled: bool, solver: SolverConfig) -> Tensor:
-    """Projected LM iterations over all frames at once.
+def _lm(
+    prob: EnergyProblem, q: Tensor, iters: int, coupled: bool, solver: SolverConfig
+) -> tuple[Tensor, Tensor]:
+    """Projected LM iterations over all frames at once -> (q, E(q) without smoothness).
 
     The linearisation of an accepted trial point is reused for the next step, and frames that
     have converged (an accepted step below `solver.tol`, or damping grown past 1e4) drop out of
@@ -257,7 +259,7 @@ def _lm(prob: EnergyProblem, q: Tensor, iters: int, coupled: bool, solver: Solve
             for full, part in zip((q, r, a, e, mu), new, strict=True):
                 full[idx] = part
             active[idx[done]] = False
-    return q
+    return q, e
 
 
 def _multi_start(prob: EnergyProblem, starts: Tensor, solver: SolverConfig) -> Tensor:
@@ -265,7 +267,7 @@ def _multi_start(prob: EnergyProblem, starts: Tensor, solver: SolverConfig) -> T
     palm -> tip residual of that finger ended lowest, and assemble those fingers."""
     k, t, _ = starts.shape
     big = EnergyProblem(prob.v_h.repeat(k, 1, 1), prob.cfg, starts.dtype)
-    q = _lm(big, starts.reshape(k * t, -1), solver.independent_iters, False, solver)
+    q, _ = _lm(big, starts.reshape(k * t, -1), solver.independent_iters, False, solver)
     r, _, _ = big.linearize(q)
     err = torch.sqrt((r[:, :, :4] ** 2).sum(1)).view(k, t, 4)  # palm -> tip f residual
     pick = err.argmin(0)  # (T, 4)
@@ -319,34 +321,38 @@ def _solve(prob: EnergyProblem, solver: SolverConfig, q_init: np.ndarray | None,
             q = _multi_start(prob, coarse_pass(prob.v_h, prob.c, prob.palm, solver.starts), solver)
         else:
             q = coarse_pass(prob.v_h, prob.c, prob.palm)[0]
-        q = _lm(prob, q, solver.independent_iters, False, solver)
+        q, e = _lm(prob, q, solver.independent_iters, False, solver)
         if cfg.smooth_weight > 0 and t > 1:
             for _ in range(solver.propagate_rounds):
-                q = _propagate(prob, q, solver)
-            q = _lm(prob, q, solver.coupled_iters, True, solver)
+                q, e = _propagate(prob, q, e, solver)
+            q, _ = _lm(prob, q, solver.coupled_iters, True, solver)
     return q
 
 
-def _propagate(prob: EnergyProblem, q: Tensor, solver: SolverConfig) -> Tensor:
+def _propagate(
+    prob: EnergyProblem, q: Tensor, e: Tensor, solver: SolverConfig
+) -> tuple[Tensor, Tensor]:
     """Warm start from the neighbours, in parallel: every frame that jumps by more than
     `jump` rad from a neighbour is re-solved from its previous and from its next frame's pose;
     the candidate (own, from-previous, from-next) with the lowest energy plus smoothness to the
-    current neighbours wins. Basin flips of single frames (e.g. a finger's side joint) vanish."""
+    current neighbours wins. Basin flips of single frames (e.g. a finger's side joint) vanish.
+    q: (T, 16), e: (T,) its energies (no smoothness); returns both updated."""
     prev = torch.cat([q[:1], q[:-1]])
     nxt = torch.cat([q[1:], q[-1:]])
     jump = torch.maximum((q - prev).abs().amax(-1), (q - nxt).abs().amax(-1)) > solver.jump
     idx = torch.nonzero(jump)[:, 0]
     if idx.numel() == 0:
-        return q
+        return q, e
+    n = idx.numel()
     sub = EnergyProblem(prob.v_h[idx].repeat(2, 1, 1), prob.cfg, q.dtype)
-    start = torch.cat([prev[idx], nxt[idx]])
-    cand = _lm(sub, start, solver.propagate_iters, False, solver)
-    cand = torch.cat([q[idx], cand]).reshape(3, idx.numel(), leap_hand.DOF)
-    vh = prob.v_h[idx].expand(3, -1, -1, -1)
-    e = frame_energy(cand, vh, prob.cfg, weights=prob.w[idx].expand(3, -1, -1))
+    cand, e_cand = _lm(sub, torch.cat([prev[idx], nxt[idx]]), solver.propagate_iters, False, solver)
+    cand = torch.cat([q[idx], cand]).view(3, n, leap_hand.DOF)
+    total = torch.cat([e[idx], e_cand]).view(3, n)
     lam = prob.cfg.smooth_weight
-    e = e + lam * (((cand - prev[idx]) ** 2).sum(-1) + ((cand - nxt[idx]) ** 2).sum(-1))
-    best = e.argmin(0)
-    out = q.clone()
-    out[idx] = cand[best, torch.arange(idx.numel())]
-    return out
+    total = total + lam * (((cand - prev[idx]) ** 2).sum(-1) + ((cand - nxt[idx]) ** 2).sum(-1))
+    best = total.argmin(0)
+    rows = torch.arange(n)
+    q, e = q.clone(), e.clone()
+    q[idx] = cand[best, rows]
+    e[idx] = torch.cat([e[idx], e_cand]).view(3, n)[best, rows]
+    return q, e

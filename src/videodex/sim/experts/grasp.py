@@ -118,14 +118,17 @@ def grasp_plan(
     leap: LeapGrasp | None = None,
     gripper: GripperGrasp | None = None,
     closed: np.ndarray | None = None,
+    yaw: float | None = None,
 ) -> GraspPlan:
     """Grasp of `obj` resting with its centre at `centre` (3,) m and yaw `obj_yaw` rad.
 
     jitter: (3,) m offset of the wrist (human-like variation), in the grasp yaw frame.
+    yaw: the hand's yaw (rad, fingers direction from +x); default: across the shortest side.
     """
     leap = leap or LEAP_GRASP
     gripper = gripper or GRIPPER_GRASP
-    yaw, _ = grasp_yaw(obj, obj_yaw)
+    if yaw is None:
+        yaw, _ = grasp_yaw(obj, obj_yaw)
     jitter = np.zeros(3) if jitter is None else np.asarray(jitter, float)
     top = centre[2] + obj.high[2] - TABLE_Z
     if Embodiment(embodiment) is Embodiment.LEAP:

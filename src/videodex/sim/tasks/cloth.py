@@ -1,23 +1,26 @@
 """cover / uncover: drag a cloth over a plate, or off it.
 
-World: a plate (a mocap container, see `containers`) and a cloth: a MuJoCo flex, a `n x n` grid of
-vertex bodies (3 slide dofs each) joined by triangles, with edge-length equality constraints
-(inextensible, free to bend, like a dish cloth) and contacts between the cloth and everything
-else but itself. The cloth has contact priority over the table and the plate (its own, low
-friction there) and the robot's hand geoms have priority over the cloth (their high friction):
-a pressed hand drags the cloth along, as a real hand does. Cloth tasks step at 4 ms (the flex is
-the slowest part of the simulation).
+World: a plate (a mocap container, see `containers`) and a cloth: a MuJoCo flex, a `n x n` grid
+(3 slide dofs per vertex) joined by triangles, with edge-length equality constraints
+(inextensible, free to bend, like a dish towel) and contacts with everything but itself. Cloth
+tasks step at 4 ms (the flex is the slowest part of the simulation).
+
+Simplification (documented): the cloth carries a small rigid grip tab (a clip, `TAB`) in the
+middle of one edge; the two middle vertices of that edge are pinned to it. A flex this coarse
+cannot be pinched between fingers, and pressing a hand on it and dragging does not carry it
+reliably (the soft contacts let the hand slip over a 6 x 6 grid), so the robot pulls the cloth
+by the tab, as a person pulls a towel by its corner.
 
 Coverage: the fraction of points on the plate disc (`N_RINGS` rings) that lie under the cloth's
 triangles projected on the table.
 
-cover: the cloth starts flat beside the plate (its centre 0.23-0.26 m to the left or right of the
-plate's), success = coverage >= `COVERED` at the end.
-uncover: the cloth starts draped over the plate (centre within 2 cm of the plate's), success =
-coverage <= `UNCOVERED` at the end.
-Plate x in [0.50, 0.56] m, y in [-0.05, 0.05] m (test: 1 cm wider); cloth yaw +-10 deg.
-Expert: LEAP: a flat hand pressed on the cloth (fingers forward) drags it sideways across (or
-off) the plate and lifts; gripper: closed fingers pressed on the cloth do the same.
+cover: the cloth starts flat beside the plate (its centre 0.29-0.32 m to the left or right of the
+plate's), the tab on the edge that faces the plate; success = coverage >= `COVERED`.
+uncover: the cloth starts draped over the plate (centre within 2 cm of the plate's), the tab on
+the side it will be pulled to; success = coverage <= `UNCOVERED`.
+Plate x in [0.50, 0.56] m, y in [-0.05, 0.05] m (test: 1 cm wider); the cloth turned +-10 deg.
+Expert: LEAP: hook the curled fingers behind the tab (as on a drawer handle) and drag it across
+(or off) the plate; gripper: grasp the tab, lift it 3-5 cm and carry it; then let go, back off.
 """
 
 from __future__ import annotations
@@ -32,10 +35,11 @@ import numpy as np
 from videodex.data.trajectory import Embodiment, Task
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
-from videodex.sim.objects import Split
+from videodex.sim.objects import ObjectSpec, Part, Split
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks.base import Episode, ExpertPlan, SimTask
 from videodex.sim.tasks.containers import ContainerSpec, add_container, place_container
+from videodex.sim.tasks.drawer import LEAP_HOOK, LEAP_HOOK_PRE, PIP_AHEAD
 
 PLATE = "plate"
 CLOTH = "cloth"
@@ -45,9 +49,8 @@ COVERED = 0.6
 UNCOVERED = 0.2
 N_RINGS = 4
 VERTEX_RADIUS = 0.006  # m
-LEAP_FLAT = np.zeros(16)
-HAND_BOTTOM = {Embodiment.LEAP: 0.04, Embodiment.GRIPPER: 0.15 + 0.02}  # m below the wrist
-PRESS = {Embodiment.LEAP: 0.008, Embodiment.GRIPPER: 0.006}  # m, pressed into the cloth
+TAB_NAME = "tab"
+TAB_HALF = (0.02, 0.025, 0.02)  # m, half-sizes of the grip tab
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,7 +79,7 @@ class ClothSpec:
 
 
 def _plate(name: str, radius: float, rgba) -> ContainerSpec:
-    return ContainerSpec(name, "plate", radius, 0.012, tuple(rgba))
+    return ContainerSpec(name, "plate", radius, 0.003, tuple(rgba))
 
 
 _PLATES = (
@@ -115,17 +118,40 @@ CLOTH_TEST = (
 )
 
 
+def tab_object(c: ClothSpec) -> ObjectSpec:
+    """The grip tab as an object (for the grasp planner); its frame is the tab body's."""
+    dark = tuple(0.6 * v for v in c.rgba[:3]) + (1.0,)
+    return ObjectSpec(TAB_NAME, (Part("box", TAB_HALF),), 0.03, dark)
+
+
+def tab_offset(c: ClothSpec) -> float:
+    """m: from the tab's centre to the cloth's centre, along the tab's x axis."""
+    return TAB_HALF[0] + (c.n - 1) / 2 * c.spacing
+
+
 def _cloth_xml(c: ClothSpec) -> str:
+    """The tab body (free) holding the flexcomp; the middle vertices of the cloth's first row
+    (vertex index = row * n + column) are pinned to the tab's +x face."""
+    mid = c.n // 2
+    pins = f"{mid - 1} {mid}" if c.n % 2 == 0 else f"{mid}"
+    dark = " ".join(f"{0.6 * v:.3f}" for v in c.rgba[:3]) + " 1"
     return f"""
 <mujoco>
  <worldbody>
-  <flexcomp name="{CLOTH}" type="grid" count="{c.n} {c.n} 1"
-            spacing="{c.spacing} {c.spacing} {c.spacing}" pos="0 0 0"
-            radius="{VERTEX_RADIUS}" dim="2" mass="{c.mass}" rgba="{' '.join(map(str, c.rgba))}">
-   <contact condim="3" solref="0.01 1" selfcollide="none" friction="{c.friction} 0.005 0.0001"
-            priority="1"/>
-   <edge equality="true" damping="{c.damping}"/>
-  </flexcomp>
+  <body name="{TAB_NAME}" pos="0 0 {TAB_HALF[2]}">
+   <freejoint name="{TAB_NAME}_free"/>
+   <geom type="box" size="{TAB_HALF[0]} {TAB_HALF[1]} {TAB_HALF[2]}" mass="0.03" rgba="{dark}"
+         condim="4" friction="1 0.01 0.0002"/>
+   <flexcomp name="{CLOTH}" type="grid" count="{c.n} {c.n} 1"
+             spacing="{c.spacing} {c.spacing} {c.spacing}"
+             pos="{tab_offset(c)} 0 {VERTEX_RADIUS - TAB_HALF[2]}"
+             radius="{VERTEX_RADIUS}" dim="2" mass="{c.mass}" rgba="{' '.join(map(str, c.rgba))}">
+    <contact condim="3" solref="0.01 1" selfcollide="none" friction="{c.friction} 0.005 0.0001"
+             priority="1"/>
+    <edge equality="true" damping="{c.damping}"/>
+    <pin id="{pins}"/>
+   </flexcomp>
+  </body>
  </worldbody>
 </mujoco>
 """
@@ -173,35 +199,47 @@ class ClothTask(SimTask):
         add_container(spec, v.plate, PLATE)
         frame = spec.worldbody.add_frame(pos=[0.0, 0.0, 0.0])
         spec.attach(mujoco.MjSpec.from_string(_cloth_xml(v)), frame=frame, prefix=PREFIX)
-        for body in _hand_bodies(spec):
-            for geom in body.geoms:
-                geom.priority = 2
 
     def sample(self, rng: np.random.Generator, variant: ClothSpec, split: Split) -> dict[str, Any]:
         wide = 0.01 if Split(split) is Split.TEST else 0.0
         plate = [float(rng.uniform(0.50 - wide, 0.56 + wide)), float(rng.uniform(-0.05 - wide, 0.05 + wide))]
+        side = float(rng.choice([-1.0, 1.0]))
+        turn = float(rng.uniform(-math.radians(10), math.radians(10)))
         if self.start_on_plate:
             off = rng.uniform(-0.02, 0.02, size=2)
+            # the tab on the `side` it will be pulled to: tab -> cloth centre points away
+            yaw = math.atan2(-side, 0.0) + turn
         else:
-            side = float(rng.choice([-1.0, 1.0]))
-            off = np.array([rng.uniform(-0.02, 0.02), side * rng.uniform(0.23, 0.26)])
+            off = np.array([rng.uniform(-0.02, 0.02), side * rng.uniform(0.29, 0.32)])
+            yaw = math.atan2(side, 0.0) + turn  # tab on the edge facing the plate
         return {
             "plate_xy": plate,
             "cloth_xy": (np.asarray(plate) + off).tolist(),
-            "cloth_yaw": float(rng.uniform(-math.radians(10), math.radians(10))),
+            "cloth_yaw": yaw,
+            "pull_side": side,
         }
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> None:
         v = self.variant(state["variant"])
         place_container(model, data, PLATE, state["plate_xy"], TABLE_Z)
-        rest = cloth_rest(model)  # (V, 3) vertex positions at qpos = 0 (grid centred at 0)
-        c, s = math.cos(state["cloth_yaw"]), math.sin(state["cloth_yaw"])
-        xy = rest[:, :2] @ np.array([[c, s], [-s, c]]) + np.asarray(state["cloth_xy"])
-        on = np.linalg.norm(xy - np.asarray(state["plate_xy"]), axis=1) <= v.plate.radius + 0.01
+        yaw = state["cloth_yaw"]
+        c, s = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, -s], [s, c]])
+        tab_xy = np.asarray(state["cloth_xy"]) - rot @ np.array([tab_offset(v), 0.0])
+        on_plate = np.linalg.norm(tab_xy - np.asarray(state["plate_xy"])) <= v.plate.radius
+        tab_z = TABLE_Z + TAB_HALF[2] + 0.001 + (v.plate.rim_height if on_plate else 0.0)
+        adr = model.joint(PREFIX + TAB_NAME + "_free").qposadr[0]
+        data.qpos[adr : adr + 3] = (tab_xy[0], tab_xy[1], tab_z)
+        data.qpos[adr + 3 : adr + 7] = (math.cos(yaw / 2), 0, 0, math.sin(yaw / 2))
+        # free vertices: flat, lifted onto the plate where they lie over it (tab frame offsets)
+        rest = cloth_rest(model)  # (V', 3) in the tab frame, at qpos = 0
+        world = rest[:, :2] @ rot.T + tab_xy
+        on = np.linalg.norm(world - np.asarray(state["plate_xy"]), axis=1) <= v.plate.radius + 0.01
         z = np.where(on, TABLE_Z + v.plate.rim_height, TABLE_Z) + VERTEX_RADIUS + 0.001
-        target = np.concatenate([xy, z[:, None]], axis=1)
-        adr = cloth_qpos_adr(model)
-        data.qpos[adr] = (target - rest).ravel()
+        dz = z - tab_z  # wanted height in the tab frame (the tab is level)
+        offs = np.zeros_like(rest)
+        offs[:, 2] = dz - rest[:, 2]
+        data.qpos[cloth_qpos_adr(model)] = offs.ravel()
 
     def coverage(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> float:
         v = self.variant(state["variant"])
@@ -214,46 +252,70 @@ class ClothTask(SimTask):
     def metrics(self, model, data, state) -> dict[str, float]:
         return {"coverage": self.coverage(model, data, state)}
 
-    def drag_keys(
+    def pull_expert(
         self,
         episode: Episode,
         variant: ClothSpec,
         start: np.ndarray,
         rng: np.random.Generator,
-        press_xy: np.ndarray,
-        end_xy: np.ndarray,
-        start_on_plate: bool,
-        end_on_plate: bool,
-    ) -> list[Key]:
-        """Come down on the cloth at `press_xy`, drag it to `end_xy`, lift."""
-        emb = episode.embodiment
-        thick = 2 * VERTEX_RADIUS
-        plate_top = TABLE_Z + variant.plate.rim_height
-        z0 = (plate_top if start_on_plate else TABLE_Z) + thick + HAND_BOTTOM[emb] - PRESS[emb]
-        z1 = (plate_top if end_on_plate else TABLE_Z) + thick + HAND_BOTTOM[emb] - PRESS[emb]
-        if emb is Embodiment.LEAP:
-            hand = LEAP_FLAT.copy()
-            ahead = 0.12  # the hand's middle, ahead of the wrist
+        tab_target: np.ndarray,
+    ) -> ExpertPlan:
+        """Take the tab and bring it to `tab_target` (2,) m (a little beyond), let go, back off.
+
+        LEAP: the drawer hook: fingers pointing away from the pull, the curled outer segments
+        dropped behind the tab, dragged back. Gripper: grasp the tab, lift it 3-5 cm, carry it.
+        """
+        st = episode.state
+        yaw = st["cloth_yaw"]
+        rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+        tab_xy = np.asarray(st["cloth_xy"]) - rot @ np.array([tab_offset(variant), 0.0])
+        on_plate = np.linalg.norm(tab_xy - np.asarray(st["plate_xy"])) <= variant.plate.radius
+        base = TABLE_Z + (variant.plate.rim_height if on_plate else 0.0)
+        pull = np.asarray(tab_target, float) - tab_xy
+        unit = pull / np.linalg.norm(pull)
+        over = unit * rng.uniform(0.02, 0.04)  # overshoot: the tab lags a little
+        hand_yaw = math.atan2(-unit[1], -unit[0]) + rng.normal(0.0, 0.05)
+        if episode.embodiment is Embodiment.LEAP:
+            # the far face of the tab, seen along the fingers (the tab is about square)
+            reach = TAB_HALF[0] + 0.004
+            back = PIP_AHEAD - reach - 0.01 + rng.normal(0.0, 0.002)
+            grasp = np.array([*(tab_xy + unit * back), base + 2 * TAB_HALF[2] + 0.035])
+            grasp_w = g.yaw_wrist(grasp, hand_yaw)
+            pre, closed = LEAP_HOOK_PRE.copy(), LEAP_HOOK.copy()
+            lift = 0.0
         else:
-            hand = np.zeros(1)
-            ahead = 0.0
-        yaw = rng.normal(0.0, 0.05)
-        back = np.array([math.cos(yaw), math.sin(yaw)]) * ahead
-
-        def wrist(xy: np.ndarray, z: float) -> np.ndarray:
-            return g.yaw_wrist(np.array([xy[0] - back[0], xy[1] - back[1], z]), yaw)
-
-        mid_xy = (press_xy + end_xy) / 2
-        mid_z = max(z0, z1) if (start_on_plate or end_on_plate) else z0
+            jitter = rng.normal(0.0, [0.003, 0.003, 0.002])
+            gp = g.grasp_plan(
+                tab_object(variant), np.array([*tab_xy, base + TAB_HALF[2]]), yaw,
+                episode.embodiment, jitter, yaw=hand_yaw,
+            )
+            grasp_w, pre, closed = gp.wrist, gp.pre, gp.closed
+            lift = rng.uniform(0.03, 0.05)
+        above = grasp_w.copy()
+        above[2] += rng.uniform(0.07, 0.1)
+        lifted = grasp_w.copy()
+        lifted[2] += lift + variant.plate.rim_height
+        moved = lifted.copy()
+        moved[:2] += pull + over
+        down = grasp_w.copy()
+        down[:2] += pull + over
+        down[2] += 0.01
+        away = down.copy()
+        away[2] += rng.uniform(0.07, 0.1)
         s_wrist, s_hand = start[:6].astype(float), start[6:].astype(float)
-        return [
+        keys = [
             Key(s_wrist, s_hand),
-            Key(wrist(press_xy, z0 + rng.uniform(0.06, 0.09)), hand, weight=rng.uniform(1.3, 1.6), wobble=True),
-            Key(wrist(press_xy, z0), hand, weight=rng.uniform(0.6, 0.8)),
-            Key(wrist(mid_xy, mid_z), hand, weight=rng.uniform(0.9, 1.1)),
-            Key(wrist(end_xy, z1), hand, weight=rng.uniform(0.9, 1.1)),
-            Key(wrist(end_xy, z1 + rng.uniform(0.06, 0.09)), hand, weight=rng.uniform(0.5, 0.7)),
+            Key(above, pre, weight=rng.uniform(1.3, 1.6), wobble=True),
+            Key(grasp_w, pre, weight=rng.uniform(0.8, 1.0)),
+            Key(grasp_w, closed, weight=rng.uniform(0.6, 0.8)),
+            Key(lifted, closed, weight=rng.uniform(0.4, 0.6)),
+            Key(moved, closed, weight=rng.uniform(1.6, 2.0), wobble=True),
+            Key(down, closed, weight=rng.uniform(0.4, 0.6)),
+            Key(down, pre, weight=rng.uniform(0.4, 0.6)),
+            Key(away, pre, weight=rng.uniform(0.4, 0.6)),
         ]
+        wrist, hand = keyframe_path(keys, rng, Style())
+        return ExpertPlan(wrist, hand)
 
 
 class CoverTask(ClothTask):
@@ -267,14 +329,11 @@ class CoverTask(ClothTask):
         self, episode: Episode, variant: ClothSpec, start: np.ndarray, rng: np.random.Generator
     ) -> ExpertPlan:
         st = episode.state
+        # bring the cloth's centre onto the plate's: the tab ends `tab_offset` past the plate
         plate, cloth = np.asarray(st["plate_xy"]), np.asarray(st["cloth_xy"])
-        d = (plate - cloth) / np.linalg.norm(plate - cloth)
-        # press the cloth's near-plate half and pull it over: the cloth behind follows in tension
-        press = cloth + d * (variant.size * rng.uniform(0.2, 0.28))
-        end = press + (plate - cloth) + d * rng.uniform(0.0, 0.02)
-        keys = self.drag_keys(episode, variant, start, rng, press, end, False, True)
-        wrist, hand = keyframe_path(keys, rng, Style())
-        return ExpertPlan(wrist, hand)
+        unit = (plate - cloth) / np.linalg.norm(plate - cloth)
+        target = plate + unit * tab_offset(variant)
+        return self.pull_expert(episode, variant, start, rng, target)
 
 
 class UncoverTask(ClothTask):
@@ -288,14 +347,10 @@ class UncoverTask(ClothTask):
         self, episode: Episode, variant: ClothSpec, start: np.ndarray, rng: np.random.Generator
     ) -> ExpertPlan:
         st = episode.state
-        plate, cloth = np.asarray(st["plate_xy"]), np.asarray(st["cloth_xy"])
-        side = 1.0 if plate[1] < 0 else -1.0  # drag towards the table's wider side
-        d = np.array([0.0, side])
-        press = cloth + d * (variant.size * rng.uniform(0.0, 0.1))
-        end = press + d * (variant.plate.radius + variant.size / 2 + rng.uniform(0.04, 0.06))
-        keys = self.drag_keys(episode, variant, start, rng, press, end, True, False)
-        wrist, hand = keyframe_path(keys, rng, Style())
-        return ExpertPlan(wrist, hand)
+        # the cloth's near edge ends 3-5 cm past the plate's rim
+        dist = variant.plate.radius + variant.size + TAB_HALF[0] + rng.uniform(0.03, 0.05)
+        target = np.asarray(st["plate_xy"]) + np.array([0.0, st["pull_side"] * dist])
+        return self.pull_expert(episode, variant, start, rng, target)
 
 
 def _flex_id(model: mujoco.MjModel) -> int:
@@ -305,35 +360,26 @@ def _flex_id(model: mujoco.MjModel) -> int:
     return fid
 
 
-def cloth_rest(model: mujoco.MjModel) -> np.ndarray:
-    """(V, 3) m: the cloth's vertex positions at qpos = 0."""
+def _free_vertex_bodies(model: mujoco.MjModel) -> np.ndarray:
+    """Body ids of the cloth's unpinned vertices (each with 3 slide joints), in vertex order."""
     fid = _flex_id(model)
     ids = model.flex_vertbodyid[model.flex_vertadr[fid] : model.flex_vertadr[fid] + model.flex_vertnum[fid]]
-    return model.body_pos[ids].copy()
+    slide = mujoco.mjtJoint.mjJNT_SLIDE
+    return np.array(
+        [b for b in ids if model.body_jntnum[b] == 3 and model.jnt_type[model.body_jntadr[b]] == slide],
+        dtype=np.int64,
+    )
+
+
+def cloth_rest(model: mujoco.MjModel) -> np.ndarray:
+    """(V', 3) m: the unpinned vertices' positions in the tab frame at qpos = 0."""
+    return model.body_pos[_free_vertex_bodies(model)].copy()
 
 
 def cloth_qpos_adr(model: mujoco.MjModel) -> np.ndarray:
-    """(3 V,) int: qpos addresses of the vertices' x, y, z slides, vertex-major."""
-    fid = _flex_id(model)
-    ids = model.flex_vertbodyid[model.flex_vertadr[fid] : model.flex_vertadr[fid] + model.flex_vertnum[fid]]
+    """(3 V',) int: qpos addresses of the unpinned vertices' x, y, z slides, vertex-major."""
     out = []
-    for b in ids:
+    for b in _free_vertex_bodies(model):
         j0 = model.body_jntadr[b]
-        out.extend(model.jnt_qposadr[j0 : j0 + model.body_jntnum[b]])
+        out.extend(model.jnt_qposadr[j0 : j0 + 3])
     return np.asarray(out, dtype=np.int64)
-
-
-def _hand_bodies(spec: mujoco.MjSpec):
-    """Bodies of the end effector (LEAP or gripper) in a scene spec."""
-    for name in ("leap_base", "gripper_base"):
-        try:
-            root = spec.body(name)
-        except Exception:  # noqa: BLE001 - spec.body raises for a missing name in some versions
-            root = None
-        if root is None:
-            continue
-        stack = [root]
-        while stack:
-            b = stack.pop()
-            yield b
-            stack.extend(b.bodies)
