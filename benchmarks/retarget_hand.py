@@ -173,6 +173,7 @@ def main() -> None:
         "network": nw,
         "slsqp_per_frame": sl,
         "network_vs_optimizer_energy_held_out": ratio,
+        "network_vs_optimizer_energy_all": nw["energy_mean_m2"] / opt["energy_mean_m2"],
         "targets": {
             "optimizer_ms_per_frame_max": 0.2,
             "network_frames_per_s_min": 100_000,

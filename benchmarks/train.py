@@ -71,8 +71,14 @@ def main() -> None:
     quick = "--quick" in sys.argv
     torch.set_num_threads(2)
     n = 20 if quick else 100
-    out = {"benchmark": "train_steps_per_s", "batch": 32, "threads": torch.get_num_threads(),
-           "torch": torch.__version__, "cpu": platform.machine(), "target_cached": 300}
+    out = {
+        "benchmark": "train_steps_per_s",
+        "batch": 32,
+        "threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "cpu": platform.machine(),
+        "target_cached": 300,
+    }
     for nb in (300, 30):
         out[f"cached_N{nb}_adam"] = round(bench_cached(nb, n, fused=False), 1)
         out[f"cached_N{nb}_fused_adam"] = round(bench_cached(nb, n, fused=True), 1)

@@ -7,11 +7,15 @@ the issue that brings it, so `videodex --help` shows the whole pipeline.
 from __future__ import annotations
 
 import logging
+import os
 from typing import Annotated
 
 import typer
 
-from videodex.cli import data, learn, video
+# Offscreen MuJoCo rendering on machines without a display (set before mujoco is imported).
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from videodex.cli import data, hand, learn, video
 from videodex.cli.common import fail
 
 app = typer.Typer(
@@ -26,6 +30,7 @@ app.add_typer(data.data_app, name="data")
 app.add_typer(sim_app, name="sim")
 for _cmd in (video.clips, video.detect, video.retarget, learn.train, learn.predict, learn.demo):
     app.command()(_cmd)
+app.command("retarget-hand")(hand.retarget_hand)
 
 
 @app.callback()
@@ -46,7 +51,6 @@ def _coming(name: str, issue: int):
 
 
 for _name, _issue, _help in [
-    ("retarget-hand", 3, "human hand keypoints -> LEAP joints / gripper"),
     ("synth", 6, "render synthetic egocentric human videos with ground truth"),
     ("experiment", 8, "the paper's tables and figures"),
     ("deploy", 9, "run a policy on the xArm6 + LEAP hand"),

@@ -50,7 +50,8 @@ UNCOVERED = 0.2
 N_RINGS = 4
 VERTEX_RADIUS = 0.006  # m
 TAB_NAME = "tab"
-TAB_HALF = (0.02, 0.025, 0.02)  # m, half-sizes of the grip tab
+TAB_HALF = (0.02, 0.025, 0.03)  # m, half-sizes of the grip tab
+TAB_MASS = 0.03  # kg
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +80,8 @@ class ClothSpec:
 
 
 def _plate(name: str, radius: float, rgba) -> ContainerSpec:
-    return ContainerSpec(name, "plate", radius, 0.003, tuple(rgba))
+    # a thin, flat plate (4 mm + a 2 mm lip): a 6 mm cloth vertex can ride up its edge
+    return ContainerSpec(name, "plate", radius, 0.002, tuple(rgba), base=0.004)
 
 
 _PLATES = (
@@ -121,7 +123,7 @@ CLOTH_TEST = (
 def tab_object(c: ClothSpec) -> ObjectSpec:
     """The grip tab as an object (for the grasp planner); its frame is the tab body's."""
     dark = tuple(0.6 * v for v in c.rgba[:3]) + (1.0,)
-    return ObjectSpec(TAB_NAME, (Part("box", TAB_HALF),), 0.03, dark)
+    return ObjectSpec(TAB_NAME, (Part("box", TAB_HALF),), TAB_MASS, dark)
 
 
 def tab_offset(c: ClothSpec) -> float:
@@ -140,7 +142,7 @@ def _cloth_xml(c: ClothSpec) -> str:
  <worldbody>
   <body name="{TAB_NAME}" pos="0 0 {TAB_HALF[2]}">
    <freejoint name="{TAB_NAME}_free"/>
-   <geom type="box" size="{TAB_HALF[0]} {TAB_HALF[1]} {TAB_HALF[2]}" mass="0.03" rgba="{dark}"
+   <geom type="box" size="{TAB_HALF[0]} {TAB_HALF[1]} {TAB_HALF[2]}" mass="{TAB_MASS}" rgba="{dark}"
          condim="4" friction="1 0.01 0.0002"/>
    <flexcomp name="{CLOTH}" type="grid" count="{c.n} {c.n} 1"
              spacing="{c.spacing} {c.spacing} {c.spacing}"
@@ -193,6 +195,9 @@ class ClothTask(SimTask):
     train_variants = CLOTH_TRAIN
     test_variants = CLOTH_TEST
     start_on_plate: ClassVar[bool] = False
+    overshoot: ClassVar[tuple[float, float]] = (0.02, 0.04)  # m, pull the tab this much further
+    leap_hook: ClassVar[bool] = True  # LEAP: hook the tab (True) or grasp and lift it (False)
+    grasp_turn: ClassVar[float] = 0.0  # rad, hand yaw relative to fingers-against-the-pull
 
     def build(self, spec: mujoco.MjSpec, v: ClothSpec) -> None:
         spec.option.timestep = TIMESTEP
@@ -273,9 +278,9 @@ class ClothTask(SimTask):
         base = TABLE_Z + (variant.plate.rim_height if on_plate else 0.0)
         pull = np.asarray(tab_target, float) - tab_xy
         unit = pull / np.linalg.norm(pull)
-        over = unit * rng.uniform(0.02, 0.04)  # overshoot: the tab lags a little
+        over = unit * rng.uniform(*self.overshoot)  # the tab lags and the cloth bunches a little
         hand_yaw = math.atan2(-unit[1], -unit[0]) + rng.normal(0.0, 0.05)
-        if episode.embodiment is Embodiment.LEAP:
+        if episode.embodiment is Embodiment.LEAP and self.leap_hook:
             # the far face of the tab, seen along the fingers (the tab is about square)
             reach = TAB_HALF[0] + 0.004
             back = PIP_AHEAD - reach - 0.01 + rng.normal(0.0, 0.002)
@@ -287,7 +292,7 @@ class ClothTask(SimTask):
             jitter = rng.normal(0.0, [0.003, 0.003, 0.002])
             gp = g.grasp_plan(
                 tab_object(variant), np.array([*tab_xy, base + TAB_HALF[2]]), yaw,
-                episode.embodiment, jitter, yaw=hand_yaw,
+                episode.embodiment, jitter, yaw=hand_yaw + self.grasp_turn,
             )
             grasp_w, pre, closed = gp.wrist, gp.pre, gp.closed
             lift = rng.uniform(0.03, 0.05)
@@ -321,6 +326,7 @@ class ClothTask(SimTask):
 class CoverTask(ClothTask):
     task: ClassVar[Task] = Task.COVER
     start_on_plate: ClassVar[bool] = False
+    overshoot: ClassVar[tuple[float, float]] = (0.05, 0.08)
 
     def success(self, model, data, state) -> bool:
         return self.coverage(model, data, state) >= COVERED

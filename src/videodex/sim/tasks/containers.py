@@ -1,7 +1,7 @@
 """Plates, pans, pots and bowls: a disc with a ring wall, as a mocap body (kinematic, placed at
 reset through `data.mocap_pos`, not pushed around by the robot).
 
-Geometry: a base cylinder (radius `radius`, 8 mm thick) and `n_wall` thin boxes standing on its
+Geometry: a base cylinder (radius `radius`, `base` thick, 8 mm by default) and `n_wall` thin boxes standing on its
 rim, `wall` m high (a plate's rim is ~1.5 cm, a pot's ~7 cm); a pan adds a handle. The body
 origin is the centre of the base's bottom face, so a container placed at table height rests on
 the table.
@@ -30,6 +30,7 @@ class ContainerSpec:
     wall: float
     rgba: tuple[float, float, float, float]
     n_wall: int = 16
+    base: float = BASE_THICKNESS  # m, thickness of the bottom disc
 
     def __post_init__(self) -> None:
         if self.kind not in ("plate", "pan", "pot", "bowl"):
@@ -44,7 +45,7 @@ class ContainerSpec:
     @property
     def rim_height(self) -> float:
         """m above the table of the wall's top."""
-        return BASE_THICKNESS + self.wall
+        return self.base + self.wall
 
     def describe(self) -> str:
         return f"{self.name}: {self.kind}, {200 * self.radius:.0f} cm wide, rim {100 * self.wall:.1f} cm"
@@ -56,8 +57,8 @@ def add_container(spec: mujoco.MjSpec, c: ContainerSpec, body_name: str) -> str:
     rgba = list(c.rgba)
     body.add_geom(
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-        size=[c.radius, BASE_THICKNESS / 2, 0],
-        pos=[0, 0, BASE_THICKNESS / 2],
+        size=[c.radius, c.base / 2, 0],
+        pos=[0, 0, c.base / 2],
         rgba=rgba,
         friction=[0.8, 0.005, 0.0001],
     )
@@ -68,7 +69,7 @@ def add_container(spec: mujoco.MjSpec, c: ContainerSpec, body_name: str) -> str:
         body.add_geom(
             type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[WALL_THICKNESS / 2, seg / 2, c.wall / 2],
-            pos=[r * math.cos(a), r * math.sin(a), BASE_THICKNESS + c.wall / 2],
+            pos=[r * math.cos(a), r * math.sin(a), c.base + c.wall / 2],
             quat=[math.cos(a / 2), 0, 0, math.sin(a / 2)],
             rgba=rgba,
         )
@@ -76,7 +77,7 @@ def add_container(spec: mujoco.MjSpec, c: ContainerSpec, body_name: str) -> str:
         body.add_geom(
             type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[0.06, 0.012, 0.006],
-            pos=[-(c.radius + 0.055), 0, BASE_THICKNESS + c.wall * 0.7],
+            pos=[-(c.radius + 0.055), 0, c.base + c.wall * 0.7],
             rgba=[0.1, 0.1, 0.1, 1],
         )
     return body_name
