@@ -47,7 +47,7 @@ def extract(video: Path, n: int) -> np.ndarray:
     import av
 
     from videodex.perception.detectors import make_detector
-    from videodex.robots.leap_hand import HandSide
+    from videodex.data.trajectory import HandSide
 
     out = np.full((n, 21, 3), np.nan, dtype=np.float32)
     with make_detector("mediapipe", max_num_hands=1) as det, av.open(str(video)) as container:

@@ -5,12 +5,12 @@ import pickle
 import numpy as np
 import pytest
 
+from videodex.data.trajectory import HandSide
 from videodex.perception import imported, synthetic
 from videodex.perception.detect import DetectConfig, detect
 from videodex.perception.detectors import DetectorError, DetectorKind, make_detector
 from videodex.perception.keypoints import HandTrack, KeypointFormatError
 from videodex.perception.mediapipe_hands import side_from_label
-from videodex.robots.leap_hand import HandSide
 from videodex.video.decode import VideoInfo, probe
 from videodex.video.testvideo import write_coded_video
 

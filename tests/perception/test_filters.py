@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from videodex.data.trajectory import HandSide
 from videodex.perception.filters import (
     TrackConfig,
     build_track,
@@ -20,7 +21,6 @@ from videodex.perception.keypoints import (
     bone_lengths,
     palm_size,
 )
-from videodex.robots.leap_hand import HandSide
 
 
 def hand3d(scale: float = 1.0) -> np.ndarray:

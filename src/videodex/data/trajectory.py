@@ -67,6 +67,13 @@ class Embodiment(enum.StrEnum):
         return WRIST_DIM + self.hand_dim
 
 
+class HandSide(enum.StrEnum):
+    """Which hand: a human hand's side, or the mirrored variant of the LEAP Hand."""
+
+    RIGHT = "right"
+    LEFT = "left"
+
+
 class Source(enum.StrEnum):
     """Where a trajectory came from."""
 

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from videodex.data.trajectory import HandSide
 from videodex.geometry.signal import lowpass_zero_phase
 from videodex.perception.keypoints import (
     N_KEYPOINTS,
@@ -29,7 +30,6 @@ from videodex.perception.keypoints import (
     Quality,
     palm_size,
 )
-from videodex.robots.leap_hand import HandSide
 
 
 @dataclasses.dataclass(frozen=True)

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from videodex.data.trajectory import HandSide
 from videodex.perception.detectors import (
     Detector,
     DetectorError,
@@ -45,7 +46,6 @@ from videodex.perception.detectors import (
     scale_to_frame,
 )
 from videodex.perception.keypoints import N_KEYPOINTS, HandCandidate, KeypointFormatError
-from videodex.robots.leap_hand import HandSide
 from videodex.video.decode import VideoInfo
 
 MANO_TO_MEDIAPIPE = (0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from videodex.robots.leap_hand import HandSide
+from videodex.data.trajectory import HandSide
 
 N_KEYPOINTS = 21
 WRIST = 0

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from videodex.data.trajectory import HandSide
 from videodex.perception.detectors import Detector, DetectorError, DetectorKind, register
 from videodex.perception.keypoints import N_KEYPOINTS, HandCandidate
-from videodex.robots.leap_hand import HandSide
 from videodex.video.decode import VideoInfo
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from videodex.data.trajectory import HandSide
 from videodex.perception.detectors import (
     Detector,
     DetectorError,
@@ -29,7 +30,6 @@ from videodex.perception.detectors import (
     scale_to_frame,
 )
 from videodex.perception.keypoints import N_KEYPOINTS, HandCandidate, KeypointFormatError
-from videodex.robots.leap_hand import HandSide
 from videodex.video.decode import VideoInfo
 
 SUFFIX = ".keypoints.npz"

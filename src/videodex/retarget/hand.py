@@ -21,10 +21,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from videodex.data.trajectory import Embodiment
+from videodex.data.trajectory import Embodiment, HandSide
 from videodex.retarget import gripper_map, hand_energy, hand_solver, human_hand
 from videodex.robots import leap_hand
-from videodex.robots.leap_hand import HandSide
 
 if TYPE_CHECKING:
     from videodex.retarget.hand_network import HandNetwork

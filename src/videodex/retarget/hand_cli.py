@@ -20,9 +20,8 @@ from typing import Any
 import numpy as np
 
 from videodex.data.atomic import atomic_open
-from videodex.data.trajectory import Embodiment
+from videodex.data.trajectory import Embodiment, HandSide
 from videodex.retarget import hand, human_hand
-from videodex.robots.leap_hand import HandSide
 
 PANEL = 480
 

@@ -25,7 +25,7 @@ import dataclasses
 
 import numpy as np
 
-from videodex.robots.leap_hand import HandSide
+from videodex.data.trajectory import HandSide
 
 N_KEYPOINTS = 21
 WRIST = 0

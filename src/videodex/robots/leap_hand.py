@@ -23,13 +23,13 @@ frame's x-z plane (`side=HandSide.LEFT` negates y).
 
 from __future__ import annotations
 
-import enum
 import functools
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from videodex.data.trajectory import HandSide
 from videodex.robots import leap_urdf
 
 DOF = 16
@@ -41,13 +41,6 @@ TIP_LINKS: tuple[str, ...] = (
     "ring_tip_head",
     "thumb_tip_head",
 )
-
-
-class HandSide(enum.StrEnum):
-    """Which hand: a human hand's side, or the mirrored variant of the LEAP Hand."""
-
-    RIGHT = "right"
-    LEFT = "left"
 
 
 class LeapHandError(ValueError):
