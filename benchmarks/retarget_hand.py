@@ -46,8 +46,8 @@ def extract(video: Path, n: int) -> np.ndarray:
     """(n, 21, 3) world landmarks of the right hand (NaN where none), project detector."""
     import av
 
-    from videodex.perception.detectors import make_detector
     from videodex.data.trajectory import HandSide
+    from videodex.perception.detectors import make_detector
 
     out = np.full((n, 21, 3), np.nan, dtype=np.float32)
     with make_detector("mediapipe", max_num_hands=1) as det, av.open(str(video)) as container:

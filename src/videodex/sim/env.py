@@ -32,7 +32,9 @@ RESET_SETTLE = 0.3  # s of physics after a reset, so objects (and cloth) come to
 
 
 @functools.lru_cache(maxsize=64)
-def build_model(task: Task, variant: str, embodiment: Embodiment) -> tuple[mujoco.MjModel, RobotNames]:
+def build_model(
+    task: Task, variant: str, embodiment: Embodiment
+) -> tuple[mujoco.MjModel, RobotNames]:
     """Compile the scene of `task` with object `variant` and the robot `embodiment` (cached)."""
     impl = get_task(task)
     spec, names = scene_spec(embodiment)
@@ -69,7 +71,9 @@ class SimEnv:
         self.hand_act = np.array([m.actuator(a).id for a in self.names.hand_actuators])
         self.arm_qadr = np.array([m.joint(j).qposadr[0] for j in self.names.arm_joints])
         self.ik = ArmIK(m, self.names.arm_joints, self.names.wrist_site)
-        home_q = self.ik.solve(*wrist_to_pose(self.impl.home(self.embodiment)), HOME_SEED[self.embodiment]).q
+        home_q = self.ik.solve(
+            *wrist_to_pose(self.impl.home(self.embodiment)), HOME_SEED[self.embodiment]
+        ).q
         self.ik.rest = home_q
         self.home_q = home_q
         self._cameras: Cameras | None = None
@@ -101,7 +105,7 @@ class SimEnv:
         set_hand_state(m, d, self.names, hand)
         self.impl.reset(m, d, episode.state)
         mujoco.mj_forward(m, d)
-        for _ in range(int(round(RESET_SETTLE / m.opt.timestep))):
+        for _ in range(round(RESET_SETTLE / m.opt.timestep)):
             mujoco.mj_step(m, d)
         d.time = 0.0
         self.episode = episode
@@ -118,7 +122,10 @@ class SimEnv:
 
     def metrics(self) -> dict[str, float]:
         self._need_reset()
-        return {k: float(v) for k, v in self.impl.metrics(self.model, self.data, self.episode.state).items()}
+        return {
+            k: float(v)
+            for k, v in self.impl.metrics(self.model, self.data, self.episode.state).items()
+        }
 
     def _need_reset(self) -> None:
         if self.episode is None:
@@ -144,19 +151,19 @@ class SimEnv:
         frames: list[np.ndarray] = []
         cb = None
         if record is not None:
-            cam, h, w = record
+            cam, height, width = record
             sink = on_frame or frames.append
 
             def cb(_t: float) -> None:
-                sink(self.cameras.render(d, cam, h, w))
+                sink(self.cameras.render(d, cam, height, width))
 
         duration = config.duration or self.impl.duration
         settle = self.impl.settle if config.settle is None else config.settle
-        for w in d.warning:
-            w.number = 0
+        for stat in d.warning:
+            stat.number = 0
         n = execute.run(m, d, acts, targets, duration, settle, cb, config.frame_every)
         warnings = {
-            mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(d.warning) if w.number
+            mujoco.mjtWarning(i).name: int(st.number) for i, st in enumerate(d.warning) if st.number
         }
         return Rollout(
             success=self.success(),

@@ -112,10 +112,10 @@ def run(
     Returns the number of physics steps taken.
     """
     dt = model.opt.timestep
-    n_move = max(2, int(round(duration / dt)))
-    n_hold = int(round(settle / dt))
+    n_move = max(2, round(duration / dt))
+    n_hold = round(settle / dt)
     ctrl = control_schedule(np.asarray(targets, float), n_move)
-    every = max(1, int(round(frame_every / dt)))
+    every = max(1, round(frame_every / dt))
     if on_frame is not None:
         on_frame(0.0)
     for k in range(n_move + n_hold):

@@ -99,8 +99,10 @@ class ArmIK:
         er = np.zeros(3)
         mujoco.mju_subQuat(er, tgt, cur)  # cur * exp(er) = tgt: er in the site frame
         er = d.site_xmat[self.site].reshape(3, 3) @ er  # -> world frame, as the Jacobian
-        return np.concatenate([ep, self.cfg.rot_weight * er]), float(np.linalg.norm(ep)), float(
-            np.linalg.norm(er)
+        return (
+            np.concatenate([ep, self.cfg.rot_weight * er]),
+            float(np.linalg.norm(ep)),
+            float(np.linalg.norm(er)),
         )
 
     def solve(self, pos: np.ndarray, rot: np.ndarray, q0: np.ndarray) -> IKResult:

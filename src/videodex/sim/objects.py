@@ -115,7 +115,9 @@ class ObjectSpec:
     @property
     def radius_xy(self) -> float:
         """m: radius of the horizontal footprint (bounding-box corners) about the origin."""
-        corners = np.array([[x, y] for x in (self.low[0], self.high[0]) for y in (self.low[1], self.high[1])])
+        corners = np.array(
+            [[x, y] for x in (self.low[0], self.high[0]) for y in (self.low[1], self.high[1])]
+        )
         return float(np.max(np.linalg.norm(corners, axis=1)))
 
     def describe(self) -> str:

@@ -127,7 +127,7 @@ def add_robot(spec: mujoco.MjSpec, embodiment: Embodiment | str) -> RobotNames:
     emb = Embodiment(embodiment)
     arm = add_xarm6(spec)
     flange = spec.body(arm.flange)
-    for g in _bodies_geoms(spec, arm.links + (arm.base,)):
+    for g in _bodies_geoms(spec, (*arm.links, arm.base)):
         g.contype, g.conaffinity = 2, 1
     if emb is Embodiment.LEAP:
         flange.add_geom(

@@ -173,9 +173,7 @@ def add_xarm6(
         links.append(name)
     for k, jname in enumerate(joints):
         aname = f"{prefix}act{k + 1}"
-        a = spec.add_actuator(
-            name=aname, target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT
-        )
+        a = spec.add_actuator(name=aname, target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         a.set_to_position(kp=act.kp[k], kv=act.kv[k])
         a.ctrlrange = [float(LOWER[k]), float(UPPER[k])]
         a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -189,4 +187,3 @@ def add_xarm6(
         actuators=tuple(acts),
         flange=links[-1],
     )
-

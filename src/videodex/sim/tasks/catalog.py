@@ -145,7 +145,9 @@ def ball(name: str, r: float, mass: float, rgba):
 
 def roller(name: str, r: float, half_len: float, mass: float, rgba):
     """An egg-like ellipsoid lying on the table along y (it rolls when pushed along x)."""
-    return ObjectSpec(name, (Part("ellipsoid", (r, half_len, r)),), mass, tuple(rgba), rolling=0.002)
+    return ObjectSpec(
+        name, (Part("ellipsoid", (r, half_len, r)),), mass, tuple(rgba), rolling=0.002
+    )
 
 
 PUSH_TRAIN = (

@@ -19,8 +19,9 @@ plate's), the tab on the edge that faces the plate; success = coverage >= `COVER
 uncover: the cloth starts draped over the plate (centre within 2 cm of the plate's), the tab on
 the side it will be pulled to; success = coverage <= `UNCOVERED`.
 Plate x in [0.50, 0.56] m, y in [-0.05, 0.05] m (test: 1 cm wider); the cloth turned +-10 deg.
-Expert: LEAP: hook the curled fingers behind the tab (as on a drawer handle) and drag it across
-(or off) the plate; gripper: grasp the tab, lift it 3-5 cm and carry it; then let go, back off.
+Expert: uncover with the LEAP: hook the curled fingers behind the tab (as on a drawer handle) and
+drag it off the plate; otherwise grasp the tab (the pick grasp), lift it 3-5 cm and carry it
+across (or off) the plate; then let go, back off.
 """
 
 from __future__ import annotations
@@ -109,20 +110,52 @@ CLOTH_TRAIN = tuple(
     for i in range(12)
 )
 CLOTH_TEST = (
-    ClothSpec("purple_big_cloth", 6, 0.054, 0.045, 0.4, 0.002, (0.55, 0.2, 0.7, 1),
-              _plate("grey_plate", 0.095, (0.6, 0.6, 0.62, 1))),
-    ClothSpec("white_small_cloth", 6, 0.046, 0.025, 0.35, 0.002, (0.95, 0.95, 0.95, 1),
-              _plate("green_plate", 0.08, (0.45, 0.75, 0.5, 1))),
-    ClothSpec("orange_heavy_cloth", 6, 0.05, 0.06, 0.45, 0.004, (0.95, 0.5, 0.1, 1),
-              _plate("black_plate", 0.09, (0.15, 0.15, 0.15, 1))),
-    ClothSpec("pink_cloth", 6, 0.05, 0.035, 0.3, 0.002, (0.95, 0.5, 0.7, 1),
-              _plate("brown_plate", 0.088, (0.5, 0.32, 0.18, 1))),
+    ClothSpec(
+        "purple_big_cloth",
+        6,
+        0.054,
+        0.045,
+        0.4,
+        0.002,
+        (0.55, 0.2, 0.7, 1),
+        _plate("grey_plate", 0.095, (0.6, 0.6, 0.62, 1)),
+    ),
+    ClothSpec(
+        "white_small_cloth",
+        6,
+        0.046,
+        0.025,
+        0.35,
+        0.002,
+        (0.95, 0.95, 0.95, 1),
+        _plate("green_plate", 0.08, (0.45, 0.75, 0.5, 1)),
+    ),
+    ClothSpec(
+        "orange_heavy_cloth",
+        6,
+        0.05,
+        0.06,
+        0.45,
+        0.004,
+        (0.95, 0.5, 0.1, 1),
+        _plate("black_plate", 0.09, (0.15, 0.15, 0.15, 1)),
+    ),
+    ClothSpec(
+        "pink_cloth",
+        6,
+        0.05,
+        0.035,
+        0.3,
+        0.002,
+        (0.95, 0.5, 0.7, 1),
+        _plate("brown_plate", 0.088, (0.5, 0.32, 0.18, 1)),
+    ),
 )
 
 
 def tab_object(c: ClothSpec) -> ObjectSpec:
     """The grip tab as an object (for the grasp planner); its frame is the tab body's."""
-    dark = tuple(0.6 * v for v in c.rgba[:3]) + (1.0,)
+    dark = (*tuple(0.6 * v for v in c.rgba[:3]), 1.0)
     return ObjectSpec(TAB_NAME, (Part("box", TAB_HALF),), TAB_MASS, dark)
 
 
@@ -147,7 +180,7 @@ def _cloth_xml(c: ClothSpec) -> str:
    <flexcomp name="{CLOTH}" type="grid" count="{c.n} {c.n} 1"
              spacing="{c.spacing} {c.spacing} {c.spacing}"
              pos="{tab_offset(c)} 0 {VERTEX_RADIUS - TAB_HALF[2]}"
-             radius="{VERTEX_RADIUS}" dim="2" mass="{c.mass}" rgba="{' '.join(map(str, c.rgba))}">
+             radius="{VERTEX_RADIUS}" dim="2" mass="{c.mass}" rgba="{" ".join(map(str, c.rgba))}">
     <contact condim="3" solref="0.01 1" selfcollide="none" friction="{c.friction} 0.005 0.0001"
              priority="1"/>
     <edge equality="true" damping="{c.damping}"/>
@@ -207,7 +240,10 @@ class ClothTask(SimTask):
 
     def sample(self, rng: np.random.Generator, variant: ClothSpec, split: Split) -> dict[str, Any]:
         wide = 0.01 if Split(split) is Split.TEST else 0.0
-        plate = [float(rng.uniform(0.50 - wide, 0.56 + wide)), float(rng.uniform(-0.05 - wide, 0.05 + wide))]
+        plate = [
+            float(rng.uniform(0.50 - wide, 0.56 + wide)),
+            float(rng.uniform(-0.05 - wide, 0.05 + wide)),
+        ]
         side = float(rng.choice([-1.0, 1.0]))
         turn = float(rng.uniform(-math.radians(10), math.radians(10)))
         if self.start_on_plate:
@@ -250,8 +286,12 @@ class ClothTask(SimTask):
         v = self.variant(state["variant"])
         pts = plate_points(v.plate.inner_radius) + np.asarray(state["plate_xy"])
         fid = _flex_id(model)
-        verts = data.flexvert_xpos[model.flex_vertadr[fid] : model.flex_vertadr[fid] + model.flex_vertnum[fid], :2]
-        tris = model.flex_elem[model.flex_elemdataadr[fid] : model.flex_elemdataadr[fid] + 3 * model.flex_elemnum[fid]].reshape(-1, 3)
+        verts = data.flexvert_xpos[
+            model.flex_vertadr[fid] : model.flex_vertadr[fid] + model.flex_vertnum[fid], :2
+        ]
+        tris = model.flex_elem[
+            model.flex_elemdataadr[fid] : model.flex_elemdataadr[fid] + 3 * model.flex_elemnum[fid]
+        ].reshape(-1, 3)
         return covered_fraction(pts, verts, tris)
 
     def metrics(self, model, data, state) -> dict[str, float]:
@@ -291,8 +331,12 @@ class ClothTask(SimTask):
         else:
             jitter = rng.normal(0.0, [0.003, 0.003, 0.002])
             gp = g.grasp_plan(
-                tab_object(variant), np.array([*tab_xy, base + TAB_HALF[2]]), yaw,
-                episode.embodiment, jitter, yaw=hand_yaw + self.grasp_turn,
+                tab_object(variant),
+                np.array([*tab_xy, base + TAB_HALF[2]]),
+                yaw,
+                episode.embodiment,
+                jitter,
+                yaw=hand_yaw + self.grasp_turn,
             )
             grasp_w, pre, closed = gp.wrist, gp.pre, gp.closed
             lift = rng.uniform(0.03, 0.05)
@@ -327,6 +371,7 @@ class CoverTask(ClothTask):
     task: ClassVar[Task] = Task.COVER
     start_on_plate: ClassVar[bool] = False
     overshoot: ClassVar[tuple[float, float]] = (0.05, 0.08)
+    leap_hook: ClassVar[bool] = False  # the tab climbs the plate's edge: grasp and lift it
 
     def success(self, model, data, state) -> bool:
         return self.coverage(model, data, state) >= COVERED
@@ -369,10 +414,16 @@ def _flex_id(model: mujoco.MjModel) -> int:
 def _free_vertex_bodies(model: mujoco.MjModel) -> np.ndarray:
     """Body ids of the cloth's unpinned vertices (each with 3 slide joints), in vertex order."""
     fid = _flex_id(model)
-    ids = model.flex_vertbodyid[model.flex_vertadr[fid] : model.flex_vertadr[fid] + model.flex_vertnum[fid]]
+    ids = model.flex_vertbodyid[
+        model.flex_vertadr[fid] : model.flex_vertadr[fid] + model.flex_vertnum[fid]
+    ]
     slide = mujoco.mjtJoint.mjJNT_SLIDE
     return np.array(
-        [b for b in ids if model.body_jntnum[b] == 3 and model.jnt_type[model.body_jntadr[b]] == slide],
+        [
+            b
+            for b in ids
+            if model.body_jntnum[b] == 3 and model.jnt_type[model.body_jntadr[b]] == slide
+        ],
         dtype=np.int64,
     )
 

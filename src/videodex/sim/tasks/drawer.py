@@ -72,20 +72,98 @@ class DrawerSpec:
 
 WOOD = (0.55, 0.38, 0.22, 1.0)
 DRAWER_TRAIN = (
-    DrawerSpec("oak_long_bar", 0.03, 0.08, 0.3, 0.14, 0.006, 0.035, 4.0, 1.0, WOOD, (0.62, 0.45, 0.28, 1)),
-    DrawerSpec("white_short_bar", 0.03, 0.09, 0.28, 0.09, 0.007, 0.035, 3.0, 1.5, (0.9, 0.9, 0.88, 1), (0.95, 0.95, 0.93, 1), (0.15, 0.15, 0.15, 1)),
-    DrawerSpec("blue_thick_bar", 0.04, 0.08, 0.32, 0.12, 0.009, 0.04, 5.0, 1.0, (0.2, 0.3, 0.6, 1), (0.25, 0.4, 0.75, 1)),
-    DrawerSpec("grey_low_bar", 0.02, 0.07, 0.3, 0.12, 0.006, 0.035, 3.0, 2.0, (0.45, 0.45, 0.48, 1), (0.55, 0.55, 0.58, 1), (0.9, 0.75, 0.3, 1)),
+    DrawerSpec(
+        "oak_long_bar", 0.03, 0.08, 0.3, 0.14, 0.006, 0.035, 4.0, 1.0, WOOD, (0.62, 0.45, 0.28, 1)
+    ),
+    DrawerSpec(
+        "white_short_bar",
+        0.03,
+        0.09,
+        0.28,
+        0.09,
+        0.007,
+        0.035,
+        3.0,
+        1.5,
+        (0.9, 0.9, 0.88, 1),
+        (0.95, 0.95, 0.93, 1),
+        (0.15, 0.15, 0.15, 1),
+    ),
+    DrawerSpec(
+        "blue_thick_bar",
+        0.04,
+        0.08,
+        0.32,
+        0.12,
+        0.009,
+        0.04,
+        5.0,
+        1.0,
+        (0.2, 0.3, 0.6, 1),
+        (0.25, 0.4, 0.75, 1),
+    ),
+    DrawerSpec(
+        "grey_low_bar",
+        0.02,
+        0.07,
+        0.3,
+        0.12,
+        0.006,
+        0.035,
+        3.0,
+        2.0,
+        (0.45, 0.45, 0.48, 1),
+        (0.55, 0.55, 0.58, 1),
+        (0.9, 0.75, 0.3, 1),
+    ),
 )
 DRAWER_TEST = (
-    DrawerSpec("black_high_bar", 0.055, 0.08, 0.3, 0.12, 0.006, 0.035, 4.0, 1.0, (0.12, 0.12, 0.12, 1), (0.2, 0.2, 0.2, 1)),
-    DrawerSpec("green_wide_bar", 0.03, 0.1, 0.36, 0.18, 0.007, 0.038, 6.0, 1.5, (0.2, 0.5, 0.3, 1), (0.3, 0.6, 0.35, 1)),
-    DrawerSpec("red_stiff_bar", 0.035, 0.08, 0.28, 0.1, 0.008, 0.036, 8.0, 2.5, (0.6, 0.15, 0.1, 1), (0.75, 0.2, 0.15, 1)),
+    DrawerSpec(
+        "black_high_bar",
+        0.055,
+        0.08,
+        0.3,
+        0.12,
+        0.006,
+        0.035,
+        4.0,
+        1.0,
+        (0.12, 0.12, 0.12, 1),
+        (0.2, 0.2, 0.2, 1),
+    ),
+    DrawerSpec(
+        "green_wide_bar",
+        0.03,
+        0.1,
+        0.36,
+        0.18,
+        0.007,
+        0.038,
+        6.0,
+        1.5,
+        (0.2, 0.5, 0.3, 1),
+        (0.3, 0.6, 0.35, 1),
+    ),
+    DrawerSpec(
+        "red_stiff_bar",
+        0.035,
+        0.08,
+        0.28,
+        0.1,
+        0.008,
+        0.036,
+        8.0,
+        2.5,
+        (0.6, 0.15, 0.1, 1),
+        (0.75, 0.2, 0.15, 1),
+    ),
 )
 
 
 def _box(body: mujoco.MjsBody, size, pos, rgba, **kw) -> None:
-    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=list(size), pos=list(pos), rgba=list(rgba), **kw)
+    body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=list(size), pos=list(pos), rgba=list(rgba), **kw
+    )
 
 
 class OpenTask(SimTask):
@@ -103,7 +181,9 @@ class OpenTask(SimTask):
         _box(cab, (d2, w2, v.bottom / 2), (d2, 0, v.bottom / 2), v.body_rgba)
         _box(cab, (d2, w2, t), (d2, 0, top + t), v.body_rgba)
         for s in (-1, 1):
-            _box(cab, (d2, t, (top + 2 * t) / 2), (d2, s * (w2 - t), (top + 2 * t) / 2), v.body_rgba)
+            _box(
+                cab, (d2, t, (top + 2 * t) / 2), (d2, s * (w2 - t), (top + 2 * t) / 2), v.body_rgba
+            )
         _box(cab, (t, w2, (top + 2 * t) / 2), (DEPTH - t, 0, (top + 2 * t) / 2), v.body_rgba)
         drawer = cab.add_body(name="drawer", pos=[0, 0, v.bottom])
         drawer.add_joint(
@@ -120,7 +200,13 @@ class OpenTask(SimTask):
         _box(drawer, (0.008, w2 - 0.004, ih), (0.008, 0, ih), v.front_rgba, mass=0.3)
         _box(drawer, (dd / 2, iw, 0.004), (dd / 2, 0, 0.004), v.front_rgba, mass=0.2)
         for s in (-1, 1):
-            _box(drawer, (dd / 2, 0.004, ih * 0.7), (dd / 2, s * iw, ih * 0.7), v.front_rgba, mass=0.1)
+            _box(
+                drawer,
+                (dd / 2, 0.004, ih * 0.7),
+                (dd / 2, s * iw, ih * 0.7),
+                v.front_rgba,
+                mass=0.1,
+            )
         _box(drawer, (0.004, iw, ih * 0.7), (dd, 0, ih * 0.7), v.front_rgba, mass=0.1)
         hz = ih
         drawer.add_geom(

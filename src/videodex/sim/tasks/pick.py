@@ -53,8 +53,14 @@ def object_pose(model: mujoco.MjModel, data: mujoco.MjData, body: str = OBJECT):
 
 
 def place_object(
-    model: mujoco.MjModel, data: mujoco.MjData, obj: ObjectSpec, x: float, y: float, yaw: float,
-    body: str = OBJECT, z_extra: float = 0.0,
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    obj: ObjectSpec,
+    x: float,
+    y: float,
+    yaw: float,
+    body: str = OBJECT,
+    z_extra: float = 0.0,
 ) -> None:
     """Set a free object's qpos so it rests on the table at (x, y) with `yaw`."""
     adr = model.joint(f"{body}_free").qposadr[0]

@@ -41,7 +41,7 @@ def heading_change(yaw0: float, yaw1: float) -> float:
 
 def tilt(quat: np.ndarray) -> float:
     """Angle (rad) between the object's z axis and the world's."""
-    w, x, y, z = np.asarray(quat, float)
+    _w, x, y, _z = np.asarray(quat, float)
     zz = 1 - 2 * (x * x + y * y)
     return math.acos(max(-1.0, min(1.0, zz)))
 

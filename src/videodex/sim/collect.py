@@ -1,0 +1,236 @@
+"""Scripted demonstrations into a dataset: `collect(task, n, objects, embodiment, out_dataset, seed)`.
+
+Episodes are drawn in index order from the seeded run (`videodex.sim.tasks.make_episode`); each
+is reset, its first image rendered, the expert's trajectory executed open-loop, and kept only if
+the task's success predicate holds at the end. Kept episodes are written as Trajectories
+(source `robot`, the commanded wrist + hand, the first image, the start state, provenance with
+the episode's seed, variant, state and metrics) into a `TrajectoryStore`; failed ones are dropped
+and counted. Collection stops once `n` episodes of this (task, embodiment, split, seed) are in
+the store, or after `max_attempts` tries.
+
+Resumable: an episode whose id is already stored is skipped, and the ids of dropped episodes are
+kept in `DATASET/sim_collect.json` (written atomically), so a rerun neither repeats nor recounts
+them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from videodex.data.store import TrajectoryStore
+from videodex.data.trajectory import Embodiment, Source, Task, Trajectory
+from videodex.sim.execute import ExecConfig
+from videodex.sim.objects import Split
+from videodex.sim.scene import IMAGE_SIZE
+from videodex.sim.tasks import expert_rng, get_task, make_episode
+from videodex.sim.tasks.base import Episode, SimError
+
+LOG_NAME = "sim_collect.json"
+
+
+@dataclasses.dataclass
+class CollectResult:
+    """kept: episodes of this run now in the store (including earlier runs'); attempted: tries
+    made by this call; failed: dropped expert episodes (all runs); skipped: already stored."""
+
+    task: Task
+    embodiment: Embodiment
+    split: Split
+    kept: int
+    attempted: int
+    succeeded: int
+    failed: int
+    skipped: int
+    seconds: float
+    failed_ids: list[str]
+
+    @property
+    def success_rate(self) -> float:
+        """Expert success over every episode tried in any run (kept + dropped)."""
+        tried = self.kept + self.failed
+        return self.kept / tried if tried else float("nan")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d.update(task=self.task.value, embodiment=self.embodiment.value, split=self.split.value)
+        d["success_rate"] = self.success_rate
+        return d
+
+
+@dataclasses.dataclass
+class Demo:
+    """One expert episode: the trajectory (None if the expert failed) and its metrics."""
+
+    episode: Episode
+    trajectory: Trajectory | None
+    metrics: dict[str, float]
+
+
+def run_expert(
+    episode: Episode,
+    image_size: int = IMAGE_SIZE,
+    config: ExecConfig = ExecConfig(),
+    env_cache: dict | None = None,
+) -> Demo:
+    """Reset, render, plan the expert, execute it; a Trajectory if it succeeded."""
+    from videodex.sim.env import SimEnv
+
+    key = (episode.task, episode.variant, episode.embodiment)
+    env = None if env_cache is None else env_cache.get(key)
+    if env is None:
+        env = SimEnv(*key)
+        if env_cache is not None:
+            env_cache[key] = env
+    start = env.reset(episode)
+    image = env.first_image(image_size)
+    plan = env.impl.expert(episode, env.variant, start, expert_rng(episode))
+    actions = np.concatenate([plan.wrist, plan.hand], axis=1)
+    rollout = env.execute(actions, config)
+    if not rollout.success:
+        return Demo(episode, None, rollout.metrics)
+    traj = Trajectory(
+        wrist=plan.wrist,
+        hand=plan.hand,
+        image=image,
+        task=episode.task,
+        embodiment=episode.embodiment,
+        source=Source.ROBOT,
+        initial_state=start,
+        provenance={
+            "episode_id": episode.episode_id,
+            "sim": {
+                "split": episode.split.value,
+                "seed": episode.seed,
+                "index": episode.index,
+                "variant": episode.variant,
+                "state": episode.state,
+                "metrics": rollout.metrics,
+                "duration_s": config.duration or env.impl.duration,
+            },
+        },
+    )
+    return Demo(episode, traj, rollout.metrics)
+
+
+def _read_log(path: Path) -> dict[str, list[str]]:
+    if not path.exists():
+        return {}
+    try:
+        return {k: list(v) for k, v in json.loads(path.read_text()).items()}
+    except (ValueError, AttributeError) as e:
+        raise SimError(f"{path}: unreadable collection log ({e})") from e
+
+
+def _write_log(path: Path, log: dict[str, list[str]]) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    tmp.write_text(json.dumps(log, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+_WORKER_CACHE: dict = {}  # per process: (task, variant, embodiment) -> SimEnv
+
+
+def _worker(args: tuple[Episode, int, ExecConfig]) -> Demo:
+    episode, size, config = args
+    return run_expert(episode, size, config, _WORKER_CACHE)
+
+
+def collect(
+    task: Task | str,
+    n: int,
+    objects: Split | str,
+    embodiment: Embodiment | str,
+    out_dataset: str | Path,
+    seed: int = 0,
+    *,
+    image_size: int = IMAGE_SIZE,
+    config: ExecConfig = ExecConfig(),
+    max_attempts: int | None = None,
+    workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> CollectResult:
+    """Collect `n` successful expert demos of `task` with `objects` (train | test) variants.
+
+    out_dataset: a TrajectoryStore folder (created if needed; its embodiment and image size must
+    match). max_attempts: tries per call (default 3 n). progress(kept, n) is called after each
+    episode. workers > 1 runs the experts in that many processes.
+    """
+    impl = get_task(task)
+    split, emb = Split(objects), Embodiment(embodiment)
+    if n < 0:
+        raise SimError(f"collect: n must be >= 0, got {n}")
+    max_attempts = 3 * n if max_attempts is None else int(max_attempts)
+    t0 = time.perf_counter()
+    root = Path(out_dataset)
+    store = TrajectoryStore(root, create=True)
+    log_path = root / LOG_NAME
+    log = _read_log(log_path)
+    run_key = f"{impl.task.value}/{emb.value}/{split.value}/s{seed}"
+    failed = set(log.get(run_key, []))
+    kept = skipped = attempted = succeeded = 0
+    index = 0
+
+    def next_episodes(k: int) -> list[Episode]:
+        nonlocal index, skipped, kept
+        out = []
+        while len(out) < k and kept + len(out) < n:
+            ep = make_episode(impl.task, split, emb, index, seed)
+            index += 1
+            if store.has(ep.episode_id):
+                skipped += 1
+                kept += 1
+            elif ep.episode_id not in failed:
+                out.append(ep)
+        return out
+
+    pool = None
+    if workers > 1:
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(workers)
+    try:
+        with store:
+            while kept < n and attempted < max_attempts:
+                batch = next_episodes(min(max(workers, 1) * 2, max_attempts - attempted))
+                if not batch:
+                    break
+                jobs = [(ep, image_size, config) for ep in batch]
+                results = pool.map(_worker, jobs) if pool else [_worker(j) for j in jobs]
+                for demo in results:
+                    attempted += 1
+                    if demo.trajectory is None:
+                        failed.add(demo.episode.episode_id)
+                    elif kept < n:
+                        store.append(demo.trajectory, demo.episode.episode_id)
+                        kept += 1
+                        succeeded += 1
+                    if progress is not None:
+                        progress(kept, n)
+                log[run_key] = sorted(failed)
+                _write_log(log_path, log)
+                store.flush()
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+    return CollectResult(
+        task=impl.task,
+        embodiment=emb,
+        split=split,
+        kept=kept,
+        attempted=attempted,
+        succeeded=succeeded,
+        failed=len(failed),
+        skipped=skipped,
+        seconds=time.perf_counter() - t0,
+        failed_ids=sorted(failed),
+    )
