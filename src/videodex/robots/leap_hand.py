@@ -30,6 +30,7 @@ import torch
 from torch import Tensor
 
 from videodex.data.trajectory import HandSide
+from videodex.geometry.so3 import rpy_to_matrix
 from videodex.robots import leap_urdf
 
 DOF = 16
@@ -80,15 +81,6 @@ LIMITS = np.stack([LOWER, UPPER], axis=-1)
 """(16, 2) rad: lower and upper limit of each joint in API order (equal to the URDF's)."""
 
 
-def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
 def _skew(a: np.ndarray) -> np.ndarray:
     return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
 
@@ -100,7 +92,7 @@ def _constants_np() -> dict[str, np.ndarray]:
     axis in the parent frame is b = R0 a."""
     base = _JOINTS["palm_lower"]
     out = {
-        "palm_r": _rpy_matrix(base.rpy),
+        "palm_r": rpy_to_matrix(base.rpy),
         "palm_p": np.array(base.xyz),
         "a0": np.zeros((4, 4, 3, 3)),
         "a1": np.zeros((4, 4, 3, 3)),
@@ -115,7 +107,7 @@ def _constants_np() -> dict[str, np.ndarray]:
         for k, link in enumerate(links):
             j = _JOINTS[link]
             axis = np.array(j.axis) / np.linalg.norm(j.axis)
-            r0, skew = _rpy_matrix(j.rpy), _skew(axis)
+            r0, skew = rpy_to_matrix(j.rpy), _skew(axis)
             out["a0"][f, k], out["a1"][f, k], out["a2"][f, k] = r0, r0 @ skew, r0 @ skew @ skew
             out["t"][f, k] = j.xyz
             out["b"][f, k] = r0 @ axis

@@ -29,6 +29,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
+from videodex.geometry.so3 import rpy_to_matrix
 from videodex.robots import leap_urdf
 from videodex.robots.leap_hand import FINGERS, TIP_LINKS, HandSide
 
@@ -89,15 +90,6 @@ class LeapHandNames:
         return np.array([model.joint(j).dofadr[0] for j in self.joints], dtype=np.int64)
 
 
-def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
 def _quat(mat: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat, dtype=np.float64).ravel())
@@ -114,7 +106,7 @@ class _Frames:
         return self.s @ np.asarray(xyz, dtype=np.float64)
 
     def quat(self, rpy: tuple[float, float, float]) -> np.ndarray:
-        return _quat(self.s @ _rpy_matrix(rpy) @ self.s)
+        return _quat(self.s @ rpy_to_matrix(rpy) @ self.s)
 
     def axis(self, axis: tuple[float, float, float]) -> np.ndarray:
         # a rotation axis is a pseudo-vector: mirrored it also flips, so q keeps its meaning

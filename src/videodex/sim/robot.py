@@ -177,6 +177,8 @@ def _bodies_geoms(spec: mujoco.MjSpec, bodies: tuple[str, ...]):
 
 
 def _set_gravcomp(body: mujoco.MjsBody) -> None:
-    """The arm controller compensates the weight of the palm / gripper base (the fingers keep
-    theirs: their own servos hold them)."""
+    """The arm controller's payload compensation carries the whole end effector's weight (set
+    on every body of its subtree; objects it holds keep their weight)."""
     body.gravcomp = 1.0
+    for child in body.bodies:
+        _set_gravcomp(child)
