@@ -57,7 +57,10 @@ def test_path_warm_start_is_continuous() -> None:
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.floats(-2.5, 2.5), min_size=3, max_size=3), st.lists(st.floats(-1, 1), min_size=3, max_size=3))
+@given(
+    st.lists(st.floats(-2.5, 2.5), min_size=3, max_size=3),
+    st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+)
 def test_wrist_pose_round_trip(rv, p) -> None:
     w = np.array([*p, *rv])
     pos, rot = wrist_to_pose(w)

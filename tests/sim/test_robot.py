@@ -12,8 +12,14 @@ from videodex.sim import xarm
 from videodex.sim.robot import NOMINAL_WRIST, add_robot, hand_limits, set_hand_state
 
 # FACTS.md, xArm6 (xarm_ros): joint origins (xyz, roll), every axis z
-FACT_XYZ = [(0, 0, 0.267), (0, 0, 0), (0.0535, -0.2845, 0), (0.0775, 0.3425, 0), (0, 0, 0),
-            (0.076, 0.097, 0)]
+FACT_XYZ = [
+    (0, 0, 0.267),
+    (0, 0, 0),
+    (0.0535, -0.2845, 0),
+    (0.0775, 0.3425, 0),
+    (0, 0, 0),
+    (0.076, 0.097, 0),
+]
 FACT_ROLL = [0.0, -np.pi / 2, 0.0, -np.pi / 2, np.pi / 2, -np.pi / 2]
 
 
@@ -51,8 +57,12 @@ def test_fk_matches_the_kinematic_facts() -> None:
 
 def test_limits_and_actuators() -> None:
     model, names = _arm_model()
-    np.testing.assert_allclose(xarm.LOWER, [-2 * np.pi, -2.059, -3.927, -2 * np.pi, -1.69297, -2 * np.pi])
-    np.testing.assert_allclose(xarm.UPPER, [2 * np.pi, 2.0944, 0.19198, 2 * np.pi, np.pi, 2 * np.pi])
+    np.testing.assert_allclose(
+        xarm.LOWER, [-2 * np.pi, -2.059, -3.927, -2 * np.pi, -1.69297, -2 * np.pi]
+    )
+    np.testing.assert_allclose(
+        xarm.UPPER, [2 * np.pi, 2.0944, 0.19198, 2 * np.pi, np.pi, 2 * np.pi]
+    )
     act = xarm.XArmActuation()
     for k in range(6):
         j = model.joint(names.joints[k])
@@ -78,7 +88,9 @@ def test_position_control_tracks_with_the_hand(emb: Embodiment) -> None:
     arm = [model.actuator(a).id for a in names.arm_actuators]
     qadr = [model.joint(j).qposadr[0] for j in names.arm_joints]
     data.ctrl[arm] = target
-    set_hand_state(model, data, names, hand_limits(emb)[0] * 0 + (0.0 if emb is Embodiment.LEAP else 1.0))
+    set_hand_state(
+        model, data, names, hand_limits(emb)[0] * 0 + (0.0 if emb is Embodiment.LEAP else 1.0)
+    )
     for _ in range(1500):
         mujoco.mj_step(model, data)
     np.testing.assert_allclose(data.qpos[qadr], target, atol=2e-3)
@@ -92,7 +104,9 @@ def test_wrist_frame_convention() -> None:
         names = add_robot(spec, emb)
         model = spec.compile()
         data = mujoco.MjData(model)
-        set_hand_state(model, data, names, np.zeros(emb.hand_dim) if emb is Embodiment.LEAP else np.ones(1))
+        set_hand_state(
+            model, data, names, np.zeros(emb.hand_dim) if emb is Embodiment.LEAP else np.ones(1)
+        )
         mujoco.mj_kinematics(model, data)
         R = data.site(names.wrist_site).xmat.reshape(3, 3)
         p = data.site(names.wrist_site).xpos

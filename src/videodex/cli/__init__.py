@@ -17,14 +17,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from videodex.cli import data, hand, learn, video
 from videodex.cli.common import fail
+from videodex.cli.sim import sim_app
 
 app = typer.Typer(
     help="VideoDex: human videos -> robot trajectories -> NDP action prior -> robot policy.",
     no_args_is_help=True,
     pretty_exceptions_show_locals=False,
-)
-sim_app = typer.Typer(
-    help="(coming: issue 5) MuJoCo world: collect demos, evaluate policies.", no_args_is_help=True
 )
 app.add_typer(data.data_app, name="data")
 app.add_typer(sim_app, name="sim")
@@ -56,8 +54,6 @@ for _name, _issue, _help in [
     ("deploy", 9, "run a policy on the xArm6 + LEAP hand"),
 ]:
     app.command(_name, help=f"(coming: issue {_issue}) {_help}")(_coming(_name, _issue))
-for _name, _help in [("collect", "scripted demos into a dataset"), ("eval", "success rates")]:
-    sim_app.command(_name, help=f"(coming: issue 5) {_help}")(_coming(f"sim {_name}", 5))
 
 
 def main() -> None:

@@ -130,12 +130,14 @@ def _run_ray(jobs: list[EpisodeJob], workers: int) -> list[EpisodeOutcome]:
             "engine='ray' needs the `ray` package, which is not installed here "
             "(pip install 'ray[default]'); use engine='local' (a process pool) instead"
         )
-    import ray  # pragma: no cover - not installed in this environment
+    import ray
 
-    if not ray.is_initialized():  # pragma: no cover
-        ray.init(ignore_reinit_error=True, num_cpus=workers or None)
-    remote = ray.remote(run_episode)  # pragma: no cover
-    return ray.get([remote.remote(j) for j in jobs])  # pragma: no cover
+    if not jobs:
+        return []
+    if not ray.is_initialized():  # a cluster the caller connected to is used as it is
+        ray.init(ignore_reinit_error=True, num_cpus=max(1, workers), include_dashboard=False)
+    remote = ray.remote(run_episode)
+    return ray.get([remote.remote(j) for j in jobs])
 
 
 @dataclasses.dataclass

@@ -55,7 +55,7 @@ class CameraPose:
         return [*right.tolist(), *up.tolist()]
 
 
-FRONT = CameraPose(pos=(1.12, -0.22, 0.62), target=(0.5, 0.0, TABLE_Z + 0.04), fovy=50.0)
+FRONT = CameraPose(pos=(0.98, -0.16, 0.5), target=(0.52, 0.0, TABLE_Z + 0.02), fovy=55.0)
 OVERVIEW = CameraPose(pos=(0.55, -1.05, 0.65), target=(0.4, 0.0, TABLE_Z + 0.1), fovy=55.0)
 
 

@@ -101,8 +101,8 @@ class PushTask(SimTask):
         past = c + through * d
         past[2] = h
         s_wrist, s_hand = start[:6].astype(float), start[6:].astype(float)
-        above = wrist_for([*behind, 0, 0, rng.uniform(0.06, 0.09)])
-        lifted = wrist_for([*past, 0, 0, rng.uniform(0.06, 0.09)])
+        above = wrist_for(behind + np.array([0.0, 0.0, rng.uniform(0.06, 0.09)]))
+        lifted = wrist_for(past + np.array([0.0, 0.0, rng.uniform(0.06, 0.09)]))
         keys = [
             Key(s_wrist, s_hand),
             Key(above, hand, weight=rng.uniform(1.2, 1.5), wobble=True),
