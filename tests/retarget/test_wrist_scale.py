@@ -10,7 +10,12 @@ from videodex.geometry.intrinsics import gopro_default
 from videodex.geometry.scale import ImuSamples, ScaleMethod
 from videodex.geometry.signal import resample_rbf
 from videodex.geometry.workspace import world_to_robot
-from videodex.retarget.wrist import WristConfig, WristRetargetError, retarget_wrist, wrist_frame
+from videodex.retarget.wrist import (
+    WristConfig,
+    WristScaleError,
+    retarget_wrist,
+    wrist_frame,
+)
 from videodex.retarget.wrist_synthetic import (
     TABLE_HEIGHT,
     make_clip,
@@ -104,7 +109,8 @@ def test_scale_methods_name_their_missing_inputs():
     clip = make_clip(rng, CAM, n_frames=20, noise_px=1.0, outlier_fraction=0.0)
     grav = from_up_vector(clip.up_camera1, GravityMethod.SURFACE)
     for method, what in (("imu", "accelerometer"), ("hand", "map points")):
-        with pytest.raises(WristRetargetError, match=what):
+        # its own error type, so the clip pipeline logs the clip as scale_failed, not pnp_failed
+        with pytest.raises(WristScaleError, match=what):
             retarget_wrist(clip.keypoints_2d, clip.hand, CAM, grav, clip.times, clip.T_c1_ct,
                            config=WristConfig(scale_method=method))  # fmt: skip
     # a static camera needs no scale, whatever the method

@@ -33,8 +33,24 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, scale: Scale
     t0 = time.perf_counter()
     records = run_table(DEMO, out, scale, cache_root=out / "cache", visual_tasks=DEMO_TASKS)
     videos = _copy_videos(records, out / "videos")
-    _append_videos(out / "report.md", videos, time.perf_counter() - t0)
+    lines = _diagnostics(out, scale)
+    _append(out / "report.md", lines + _video_lines(videos, time.perf_counter() - t0))
     return records
+
+
+def _diagnostics(out: Path, scale: Scale) -> list[str]:
+    """The report's Diagnostics section (from the cached stages); a failure is logged, not
+    fatal: the table is the demo's result."""
+    from videodex.experiments.cache import StageCache
+    from videodex.experiments.cells import Context
+    from videodex.experiments.diagnostics import diagnose
+    from videodex.experiments.tables import VIDEODEX
+
+    try:
+        return diagnose(Context(StageCache(out / "cache"), scale, DEMO_TASKS), VIDEODEX, DEMO_TASKS)
+    except Exception as e:  # the section says what went wrong instead
+        log.exception("demo diagnostics failed")
+        return ["## Diagnostics", "", f"Not computed: {type(e).__name__}: {e}", ""]
 
 
 def _copy_videos(records: list[CellRecord], dest: Path, per_cell: int = 1) -> list[Path]:
@@ -52,11 +68,14 @@ def _copy_videos(records: list[CellRecord], dest: Path, per_cell: int = 1) -> li
     return copied
 
 
-def _append_videos(report: Path, videos: list[Path], seconds: float) -> None:
-    text = report.read_text() if report.exists() else ""
+def _video_lines(videos: list[Path], seconds: float) -> list[str]:
     lines = ["## Rollout videos", ""]
     lines += [f"- [{v.stem}](videos/{v.name})" for v in videos] or ["(none)"]
-    lines += ["", f"Demo wall time: {seconds / 60:.1f} min.", ""]
+    return [*lines, "", f"Demo wall time: {seconds / 60:.1f} min.", ""]
+
+
+def _append(report: Path, lines: list[str]) -> None:
+    text = report.read_text() if report.exists() else ""
     atomic_write_text(report, text + "\n" + "\n".join(lines))
 
 

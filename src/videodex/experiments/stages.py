@@ -70,6 +70,7 @@ def human_dataset(
     from videodex.perception.detectors import DetectorKind
     from videodex.retarget.pipeline import retarget
     from videodex.retarget.pipeline_clip import ClipPipelineConfig
+    from videodex.retarget.wrist import WristConfig
 
     corpus = human_corpus(cache, task, scale)
     videos, annotations = corpus_paths(corpus)
@@ -78,6 +79,8 @@ def human_dataset(
         "task": Task(task).value,
         "embodiment": recipe.embodiment.value,
         "gravity": recipe.gravity.value,
+        "odometry_scale": recipe.odometry_scale.value,
+        "cutoff_hz": recipe.wrist_cutoff_hz,
         "image": scale.image_size,
     }
 
@@ -87,6 +90,7 @@ def human_dataset(
             gravity=recipe.gravity,
             detector=DetectorKind.SYNTHETIC,
             image_size=(128, 128),
+            wrist=WristConfig(scale_method=recipe.odometry_scale, cutoff_hz=recipe.wrist_cutoff_hz),
         )
         summary = retarget(
             videos,
@@ -226,7 +230,7 @@ def learner_key(recipe: Recipe) -> dict[str, Any]:
     if recipe.learner is Learner.CQL:
         d.pop("method")
     if not recipe.uses_human:  # human-data knobs do not matter to robot-only methods
-        for k in ("gravity", "human_task", "human_noise"):
+        for k in ("gravity", "human_task", "human_noise", "odometry_scale", "wrist_cutoff_hz"):
             d.pop(k)
     if recipe.encoder_init is not EncoderInit.FILE:
         d.pop("encoder_weights")

@@ -9,6 +9,7 @@ import dataclasses
 from videodex.data.trajectory import PAPER_TASKS, Embodiment, Task
 from videodex.experiments.recipe import EncoderInit, Learner, Recipe
 from videodex.geometry.gravity import GravityMethod
+from videodex.geometry.scale import ScaleMethod
 from videodex.policy.config import Method
 
 T = Task
@@ -174,9 +175,15 @@ APPENDIX = Table(
             needs_file="imagenet",
         ),
         Row("VideoDex-Transfer", Recipe(), _paper(_TA, ("test",), [0.60, 0.87])),
+        Row(
+            "VideoDex-PaperScale (ours)",
+            Recipe(odometry_scale=ScaleMethod.FIXED, wrist_cutoff_hz=3.0),
+        ),
         Row("VideoDex", VIDEODEX, _paper(_TA, ("test",), [0.70, 0.90])),
     ),
-    note="Transfer pretrains on the other task's human clips (place <-> uncover).",
+    note="Transfer pretrains on the other task's human clips (place <-> uncover). PaperScale "
+    "keeps the paper's odometry scale of 1 and a 3 Hz wrist filter on the human clips (VideoDex "
+    "here: IMU scale, 1 Hz).",
 )
 
 TABLES: dict[str, Table] = {t.name: t for t in (TABLE1, TABLE2, TABLE3, TABLE4, APPENDIX)}

@@ -45,7 +45,12 @@ from videodex.retarget.pipeline_wrist import (
     intrinsics_for,
     scale_inputs,
 )
-from videodex.retarget.wrist import WristConfig, WristRetargetError, retarget_wrist
+from videodex.retarget.wrist import (
+    WristConfig,
+    WristRetargetError,
+    WristScaleError,
+    retarget_wrist,
+)
 from videodex.robots import leap_hand
 from videodex.video import decode
 from videodex.video.clips import Clip
@@ -70,6 +75,7 @@ class FailReason(enum.StrEnum):
     GRAVITY_FAILED = "gravity_failed"
     TRACKING_LOST = "tracking_lost"
     PNP_FAILED = "pnp_failed"
+    SCALE_FAILED = "scale_failed"  # the camera track could not be made metric (imu / hand)
     HAND_RETARGET_FAILED = "hand_retarget_failed"
     INVALID_TRAJECTORY = "invalid_trajectory"
     INTERNAL_ERROR = "internal_error"
@@ -264,6 +270,8 @@ def _run(clip: Clip, cfg: ClipPipelineConfig, stats: dict[str, float]) -> Trajec
     except WristRetargetError as e:
         lost = (~tracked).mean() > 1 - cfg.wrist.min_good_fraction
         reason = FailReason.TRACKING_LOST if lost else FailReason.PNP_FAILED
+        if isinstance(e, WristScaleError) and not lost:
+            reason = FailReason.SCALE_FAILED
         raise _Fail(reason, f"wrist: {e}") from e
     d = wrist.diagnostics
     stats.update(wrist_s=time.perf_counter() - t, pnp_error_px=d["pnp_error_px"],

@@ -56,6 +56,10 @@ class WristRetargetError(DegenerateInputError):
     """A clip whose wrist cannot be retargeted (too few good frames, bad shapes)."""
 
 
+class WristScaleError(WristRetargetError):
+    """A clip whose camera track cannot be made metric by the chosen `ScaleMethod`."""
+
+
 @dataclasses.dataclass(frozen=True)
 class WristConfig:
     """pnp: PnP settings; keypoints: which of the 21 keypoints enter PnP (PAPER_16 or ALL_21);
@@ -171,7 +175,7 @@ def metric_scale(
         kp[~pnp.ok] = np.nan
         return hand_scale(T_c1_ct, map_points, kp, intrinsics)
     except ScaleError as e:
-        raise WristRetargetError(f"odometry scale {method.value!r}: {e}") from e
+        raise WristScaleError(f"odometry scale {method.value!r}: {e}") from e
 
 
 def retarget_wrist(
