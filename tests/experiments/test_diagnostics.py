@@ -80,3 +80,9 @@ def test_markdown_and_reading_follow_the_numbers():
     assert "| pick | human | 5 | 0.40 |" in text and "| pick | 5 | 7.0 | 4.5 | 3.9 |" in text
     assert "3.9 cm off" in dg.reading({"pick": far})[0]
     assert "within 1.2 cm" in dg.reading({"pick": near})[0]
+    assert "too few" in dg.reading({"pick": {"episodes": 3}})[0]
+
+
+def test_probe_needs_enough_demos(tmp_path):
+    store = _store(tmp_path, 4, image_from_xy=True)
+    assert dg.localization_probe(store.root, "tiny", None, 32) == {"episodes": 4}

@@ -31,7 +31,10 @@ def test_stage_cache_runs_once_and_reuses(tmp_path):
     b = cache.run("s", {"k": 1}, make)
     c = cache.run("s", {"k": 2}, make)
     assert a == b != c and len(calls) == 2
-    assert cache.summary("s", {"k": 1}) == {"n": 1}
+    summary = cache.summary("s", {"k": 1})
+    assert summary["n"] == 1 and summary["wall_s"] >= 0
+    n, total = cache.wall_times()["s"]
+    assert n == 2 and total >= 0
     assert json.loads((a / "key.json").read_text()) == {"stage": "s", "k": 1}
 
 

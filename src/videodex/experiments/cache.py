@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -50,8 +51,8 @@ class StageCache:
     ) -> Path:
         """The output folder of `stage` for `key`, computing it with `fn(folder)` if not done.
 
-        fn may return a small JSON-ready summary; it is stored in DONE.json and is what
-        `summary()` gives back later without recomputing.
+        fn may return a small JSON-ready summary; it is stored in DONE.json (with the stage's
+        wall time `wall_s`) and is what `summary()` gives back later without recomputing.
         """
         out = self.path(stage, key)
         if (out / DONE).exists():
@@ -59,8 +60,22 @@ class StageCache:
             return out
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_json(out / "key.json", {"stage": stage, **key})
-        summary = fn(out) or {}
+        t0 = time.perf_counter()
+        summary = dict(fn(out) or {})
+        summary.setdefault("wall_s", round(time.perf_counter() - t0, 2))
         atomic_write_json(out / DONE, summary)
+        return out
+
+    def wall_times(self) -> dict[str, tuple[int, float]]:
+        """Per stage: (finished outputs, their summed wall time in s) over the whole cache."""
+        out: dict[str, tuple[int, float]] = {}
+        for done in sorted(self.root.glob(f"*/*/{DONE}")):
+            try:
+                wall = float(json.loads(done.read_text()).get("wall_s", 0.0))
+            except (ValueError, OSError):
+                continue
+            n, total = out.get(done.parent.parent.name, (0, 0.0))
+            out[done.parent.parent.name] = (n + 1, total + wall)
         return out
 
     def summary(self, stage: str, key: dict[str, Any]) -> dict[str, Any]:

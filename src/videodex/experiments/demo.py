@@ -33,9 +33,29 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, scale: Scale
     t0 = time.perf_counter()
     records = run_table(DEMO, out, scale, cache_root=out / "cache", visual_tasks=DEMO_TASKS)
     videos = _copy_videos(records, out / "videos")
-    lines = _diagnostics(out, scale)
+    lines = _stage_lines(out)
     _append(out / "report.md", lines + _video_lines(videos, time.perf_counter() - t0))
     return records
+
+
+def _stage_lines(out: Path) -> list[str]:
+    """Where the time went: wall seconds per stage kind (when it was computed, not reused)."""
+    from videodex.experiments.cache import StageCache
+
+    times = StageCache(out / "cache").wall_times()
+    lines = ["## Stage times", "", "| stage | outputs | wall (s) |", "|---|---|---|"]
+    lines += [f"| {k} | {n} | {t:.0f} |" for k, (n, t) in times.items()]
+    return [*lines, ""]
+
+
+def _stage_lines(out: Path) -> list[str]:
+    """Where the time went: wall seconds per stage kind (when it was computed, not reused)."""
+    from videodex.experiments.cache import StageCache
+
+    times = StageCache(out / "cache").wall_times()
+    lines = ["## Stage times", "", "| stage | outputs | wall (s) |", "|---|---|---|"]
+    lines += [f"| {k} | {n} | {t:.0f} |" for k, (n, t) in times.items()]
+    return [*lines, ""]
 
 
 def _diagnostics(out: Path, scale: Scale) -> list[str]:

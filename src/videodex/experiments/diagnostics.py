@@ -94,8 +94,11 @@ def localization_probe(
             raise ValueError(f"{robot_dataset}: episode {i} has no sim object_xy provenance")
         xy.append(state["object_xy"])
     xy = np.asarray(xy, np.float64)
+    out: dict[str, float] = {"episodes": len(store)}
+    if len(store) < 2 * PROBE_FOLDS:  # too few demos to cross-validate: no probe
+        return out
     images = store.arrays("image")
-    out = {"mean": float(np.linalg.norm(xy - xy.mean(axis=0), axis=1).mean() * 100)}
+    out["mean"] = float(np.linalg.norm(xy - xy.mean(axis=0), axis=1).mean() * 100)
     torch.manual_seed(0)
     for name, w in (("random", None), ("prior", weights)):
         if name == "prior" and w is None:
@@ -103,7 +106,6 @@ def localization_probe(
         enc = build_encoder(encoder, w, weights_format=weights_format if w else "auto")
         feats = compute_features(enc, images, size=image_size)
         out[name] = ridge_cv_error(feats, xy) * 100
-    out["episodes"] = len(store)
     return out
 
 
@@ -143,10 +145,8 @@ def markdown(
         "|---|---|---|---|---|",
     ]
     for task, p in sorted(probes.items()):
-        prior = f"{p['prior']:.1f}" if "prior" in p else "-"
-        lines.append(
-            f"| {task} | {p['episodes']} | {p['mean']:.1f} | {p['random']:.1f} | {prior} |"
-        )
+        cells = [f"{p[k]:.1f}" if k in p else "-" for k in ("mean", "random", "prior")]
+        lines.append(f"| {task} | {p['episodes']} | " + " | ".join(cells) + " |")
     lines += ["", *reading(probes), ""]
     return lines
 
@@ -155,6 +155,9 @@ def reading(probes: dict[str, dict[str, float]], grasp_cm: float = 2.0) -> list[
     """One sentence per task on what the localisation probe means for the table."""
     out = []
     for task, p in sorted(probes.items()):
+        if "random" not in p:
+            out.append(f"- {task}: {p['episodes']} robot demos are too few for the probe.")
+            continue
         best = p.get("prior", p["random"])
         if best > grasp_cm:
             out.append(

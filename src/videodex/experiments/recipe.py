@@ -162,7 +162,7 @@ SCALES: dict[str, Scale] = {
     ),
     "demo": Scale(
         human_clips=100,
-        robot_demos=24,
+        robot_demos=80,  # 24 -> 120 pick demos: BC-NDP 0.17 -> 0.50 on train objects
         pretrain_steps=600,
         finetune_steps=400,
         eval_episodes=30,

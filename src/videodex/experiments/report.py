@@ -129,9 +129,15 @@ def table_plot(records: list[CellRecord]) -> bytes:
 
 
 def write_table(
-    out: Path, table: Table, scale: Scale, records: list[CellRecord], seconds: float
+    out: Path,
+    table: Table,
+    scale: Scale,
+    records: list[CellRecord],
+    seconds: float,
+    extra: list[str] | None = None,
 ) -> Path:
-    """Write results.csv / results.json / report.md / results.png under `out` (atomically)."""
+    """Write results.csv / results.json / report.md / results.png under `out` (atomically);
+    `extra`: markdown lines appended to the report (e.g. its Diagnostics section)."""
     import dataclasses
 
     atomic_write_text(out / "results.csv", table_csv(records))
@@ -139,5 +145,8 @@ def write_table(
     if any(r.result for r in records):
         atomic_write_bytes(out / "results.png", table_plot(records))
     path = out / "report.md"
-    atomic_write_text(path, table_markdown(table, scale, records, seconds))
+    text = table_markdown(table, scale, records, seconds)
+    if extra:
+        text = text.rstrip("\n") + "\n\n" + "\n".join(extra) + "\n"
+    atomic_write_text(path, text)
     return path

@@ -53,6 +53,7 @@ def run_table(
     rows: tuple[str, ...] | None = None,
     keep_going: bool = True,
     visual_tasks: tuple[Task, ...] | None = None,
+    diagnose: bool = True,
 ) -> list[CellRecord]:
     """Run every cell of `table` (optionally only some tasks / row labels) and write its report
     under `out`. Stages are cached under `cache_root` (default `out/../cache`), shared between
@@ -99,5 +100,23 @@ def run_table(
                     log.error("%s %s %s %s failed:\n%s", table.name, row.label, task.value,
                               split, traceback.format_exc())  # fmt: skip
                 report.write_table(out, table, scale, records, time.perf_counter() - t0)
-    report.write_table(out, table, scale, records, time.perf_counter() - t0)
+    extra = _diagnostics(ctx, use_rows, use_tasks, records) if diagnose else None
+    report.write_table(out, table, scale, records, time.perf_counter() - t0, extra)
     return records
+
+
+def _diagnostics(ctx: Context, rows, tasks: tuple[Task, ...], records) -> list[str] | None:
+    """The report's Diagnostics section for the table's first row that pretrains on human
+    clips, over the tasks where it ran; None when no such row ran. A failure is logged and
+    reported in the section, not raised: the table is the result."""
+    from videodex.experiments.diagnostics import diagnose
+
+    row = next((r for r in rows if r.recipe.uses_human and r.recipe.human_task is None), None)
+    ran = {Task(r.task) for r in records if r.result and row is not None and r.row == row.label}
+    if row is None or not ran:
+        return None
+    try:
+        return diagnose(ctx, row.recipe, tuple(t for t in tasks if t in ran))
+    except Exception as e:  # the section says what went wrong instead
+        log.exception("diagnostics failed")
+        return ["## Diagnostics", "", f"Not computed: {type(e).__name__}: {e}", ""]
