@@ -18,9 +18,16 @@ def test_quick_demo_end_to_end_and_cached(tmp_path):
     report = (out / "report.md").read_text()
     assert "VideoDex" in report and "BC-NDP" in report and "paper 0.83" in report
     assert list((out / "videos").glob("*.mp4")), "no rollout video copied next to the report"
+    assert (
+        "## Diagnostics" in report
+        and "| pick | human |" in report
+        and "| place | robot |" in report
+    )
+    assert "## Figure 6" in report and (out / "figure6" / "figure6.png").stat().st_size > 1000
+    assert "## Stage times" in report and "| policy |" in report
     stages = {p.name for p in (out / "cache").iterdir()}
     assert {"human-corpus", "human-dataset", "visual-prior", "robot-demos", "policy",
-            "eval"} <= stages  # fmt: skip
+            "eval", "robot-demos-test", "action-prior-only"} <= stages  # fmt: skip
     before = sorted(p for p in (out / "cache").rglob("DONE.json"))
     again = run_demo(out, quick=True)
     assert [r.result for r in again] == [r.result for r in records]

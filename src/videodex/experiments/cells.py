@@ -59,6 +59,7 @@ def train_policy(ctx: Context, recipe: Recipe, task: Task, seed: int) -> Path:
         "weights": None if weights is None else Path(weights).parent.name,
         "steps": [scale.pretrain_steps, scale.finetune_steps],
         "image": scale.image_size,
+        "frozen": scale.freeze_encoder,
     }
     if recipe.learner is Learner.CQL:
         return ctx.cache.run(
@@ -79,7 +80,7 @@ def train_policy(ctx: Context, recipe: Recipe, task: Task, seed: int) -> Path:
         pretrain_steps=scale.pretrain_steps,
         finetune_steps=scale.finetune_steps,
         seed=seed,
-        freeze_encoder=True,
+        freeze_encoder=scale.freeze_encoder,
         device="auto",
         log_every=max(1, min(50, scale.finetune_steps // 4)),
         ckpt_every=max(1, min(500, scale.pretrain_steps + scale.finetune_steps)),

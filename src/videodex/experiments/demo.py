@@ -33,9 +33,25 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, scale: Scale
     t0 = time.perf_counter()
     records = run_table(DEMO, out, scale, cache_root=out / "cache", visual_tasks=DEMO_TASKS)
     videos = _copy_videos(records, out / "videos")
-    lines = _stage_lines(out)
+    lines = _figure6_lines(out, scale, n_demos=4 if quick else 20) + _stage_lines(out)
     _append(out / "report.md", lines + _video_lines(videos, time.perf_counter() - t0))
     return records
+
+
+def _figure6_lines(out: Path, scale: Scale, n_demos: int) -> list[str]:
+    """Figure 6 on place (the action prior before any robot data vs the visual prior only),
+    from the demo's cached stages, as a report section."""
+    from videodex.experiments.cache import StageCache
+    from videodex.experiments.cells import Context
+    from videodex.experiments.figure6 import run_figure6
+
+    ctx = Context(StageCache(out / "cache"), scale, DEMO_TASKS)
+    l1 = run_figure6(ctx, out / "figure6", Task.PLACE, n_demos=n_demos)
+    lines = ["## Figure 6: the action prior before any robot data (place, test objects)", "",
+             f"Mean L1 distance per step to {n_demos} robot demos on test objects:", "",
+             "| network | wrist position (m) | all |", "|---|---|---|"]  # fmt: skip
+    lines += [f"| {k} | {v['wrist_pos']:.3f} | {v['all']:.3f} |" for k, v in l1.items()]
+    return [*lines, "", "![figure 6](figure6/figure6.png)", ""]
 
 
 def _stage_lines(out: Path) -> list[str]:
@@ -46,6 +62,22 @@ def _stage_lines(out: Path) -> list[str]:
     lines = ["## Stage times", "", "| stage | outputs | wall (s) |", "|---|---|---|"]
     lines += [f"| {k} | {n} | {t:.0f} |" for k, (n, t) in times.items()]
     return [*lines, ""]
+
+
+def _figure6_lines(out: Path, scale: Scale, n_demos: int) -> list[str]:
+    """Figure 6 on place (the action prior before any robot data vs the visual prior only),
+    from the demo's cached stages, as a report section."""
+    from videodex.experiments.cache import StageCache
+    from videodex.experiments.cells import Context
+    from videodex.experiments.figure6 import run_figure6
+
+    ctx = Context(StageCache(out / "cache"), scale, DEMO_TASKS)
+    l1 = run_figure6(ctx, out / "figure6", Task.PLACE, n_demos=n_demos)
+    lines = ["## Figure 6: the action prior before any robot data (place, test objects)", "",
+             f"Mean L1 distance per step to {n_demos} robot demos on test objects:", "",
+             "| network | wrist position (m) | all |", "|---|---|---|"]  # fmt: skip
+    lines += [f"| {k} | {v['wrist_pos']:.3f} | {v['all']:.3f} |" for k, v in l1.items()]
+    return [*lines, "", "![figure 6](figure6/figure6.png)", ""]
 
 
 def _stage_lines(out: Path) -> list[str]:

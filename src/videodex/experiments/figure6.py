@@ -58,9 +58,11 @@ def _predictors(ctx: Context, recipe: Recipe, task: Task, seed: int):
         image_size=ctx.scale.image_size,
     )
     tcfg = TrainConfig(method=Method.VIDEODEX, pretrain_steps=ctx.scale.pretrain_steps,
-                       finetune_steps=0, seed=seed, freeze_encoder=True)  # fmt: skip
+                       finetune_steps=0, seed=seed,
+                       freeze_encoder=ctx.scale.freeze_encoder)  # fmt: skip
     key = {"human": human.parent.name, "task": task.value, "seed": seed,
-           "steps": ctx.scale.pretrain_steps, "weights": str(weights), "image": pcfg.image_size}  # fmt: skip
+           "steps": ctx.scale.pretrain_steps, "weights": str(weights), "image": pcfg.image_size,
+           "frozen": ctx.scale.freeze_encoder}  # fmt: skip
     prior = ctx.cache.run(
         "action-prior-only",
         key,
@@ -120,8 +122,11 @@ def _plot(preds: dict[str, np.ndarray], truth: np.ndarray, k: int = 6) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(preds), figsize=(4.2 * len(preds), 3.8), sharex=True,
-                             sharey=True)  # fmt: skip
+    # the same limits and an equal aspect in every panel (shared axes cannot take an aspect)
+    fig, axes = plt.subplots(1, len(preds), figsize=(4.2 * len(preds), 3.8))
+    every = np.concatenate([truth[:k, :, :2].reshape(-1, 2)]
+                           + [p[:k, :, :2].reshape(-1, 2) for p in preds.values()])  # fmt: skip
+    lo, hi = every.min(axis=0) - 0.02, every.max(axis=0) + 0.02
     colours = plt.cm.tab10(np.arange(k))
     for ax, (name, p) in zip(np.atleast_1d(axes), preds.items(), strict=True):
         for i in range(min(k, len(truth))):
@@ -129,7 +134,9 @@ def _plot(preds: dict[str, np.ndarray], truth: np.ndarray, k: int = 6) -> bytes:
             ax.plot(p[i, :, 0], p[i, :, 1], "--", color=colours[i], lw=1.2)
         ax.set_title(f"{name}\n(solid: robot demo, dashed: prediction)", fontsize=9)
         ax.set_xlabel("wrist x (m)")
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal", adjustable="box")
     np.atleast_1d(axes)[0].set_ylabel("wrist y (m)")
     fig.tight_layout()
     buf = io.BytesIO()

@@ -113,6 +113,10 @@ class Scale:
     workers: int = 2
     clip_seconds: float | None = None  # synthetic clip length (None: the renderer's default)
     encoder: str = "resnet18"  # the visual encoder of every recipe that keeps the default
+    # Train the encoder with the heads (the paper initialises ResNet-18 from R3M and trains the
+    # network) or keep it frozen with cached features (the CPU budget of quick / demo). Pick,
+    # 120 demos, tiny encoder, 30 episodes: frozen 64 px 0.50, trained 64 px 0.57, 128 px 0.67.
+    freeze_encoder: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
@@ -159,10 +163,13 @@ SCALES: dict[str, Scale] = {
         visual_steps=6,
         clip_seconds=1.5,
         encoder="tiny",
+        freeze_encoder=True,
     ),
     "demo": Scale(
         human_clips=100,
-        robot_demos=80,  # 24 -> 120 pick demos: BC-NDP 0.17 -> 0.50 on train objects
+        # the paper's demo counts (pick 125, place 175): with 24 / 80 / 120 pick demos BC-NDP
+        # scored 0.17 / 0.27 / 0.50 on train objects (30 episodes each)
+        robot_demos=None,
         pretrain_steps=600,
         finetune_steps=400,
         eval_episodes=30,
@@ -170,6 +177,7 @@ SCALES: dict[str, Scale] = {
         image_size=64,
         visual_steps=300,
         encoder="tiny",
+        freeze_encoder=True,
     ),
     "full": Scale(),
 }

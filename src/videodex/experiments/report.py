@@ -67,7 +67,8 @@ def table_markdown(table: Table, scale: Scale, records: list[CellRecord], second
         f"training seed(s) x {scale.eval_episodes} paired episodes per seed (the same seeded "
         "episodes for every row), with the Wilson 95 % interval; the paper's real-robot number "
         "beside ours. Visual encoder: "
-        f"`{scale.encoder}` (frozen) with the in-project time-contrastive prior unless a row "
+        f"`{scale.encoder}` ({'frozen' if scale.freeze_encoder else 'trained with the heads'}) "
+        "with the in-project time-contrastive prior unless a row "
         "says otherwise (no pretrained weights can be downloaded here).",
         "",
     ]
