@@ -81,6 +81,9 @@ def test_markdown_and_reading_follow_the_numbers():
     assert "3.9 cm off" in dg.reading({"pick": far})[0]
     assert "within 1.2 cm" in dg.reading({"pick": near})[0]
     assert "too few" in dg.reading({"pick": {"episodes": 3}})[0]
+    low = {**stats, "start_z_m": 0.25, "min_z_m": 0.22}
+    assert dg.shape_reading({"pick": stats}, {"pick": stats}) == []
+    assert "reaches 3 cm down" in dg.shape_reading({"pick": low}, {"pick": stats})[0]
 
 
 def test_probe_needs_enough_demos(tmp_path):

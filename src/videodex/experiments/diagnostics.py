@@ -147,7 +147,7 @@ def markdown(
     for task, p in sorted(probes.items()):
         cells = [f"{p[k]:.1f}" if k in p else "-" for k in ("mean", "random", "prior")]
         lines.append(f"| {task} | {p['episodes']} | " + " | ".join(cells) + " |")
-    lines += ["", *reading(probes), ""]
+    lines += ["", *reading(probes), *shape_reading(human, robot), ""]
     return lines
 
 
@@ -170,6 +170,26 @@ def reading(probes: dict[str, dict[str, float]], grasp_cm: float = 2.0) -> list[
             out.append(
                 f"- {task}: the features place the object within {best:.1f} cm; misses come from "
                 "the trajectories themselves (timing, height, grasp), where the prior can help."
+            )
+    return out
+
+
+def shape_reading(
+    human: dict[str, dict[str, float]], robot: dict[str, dict[str, float]], tol_m: float = 0.03
+) -> list[str]:
+    """One sentence per task where the human paths start or reach down differently from the
+    robot demos by more than `tol_m` (what the prior would have to unlearn)."""
+    out = []
+    for task in sorted(set(human) & set(robot)):
+        h, r = human[task], robot[task]
+        dz_h, dz_r = h["start_z_m"] - h["min_z_m"], r["start_z_m"] - r["min_z_m"]
+        if abs(h["start_z_m"] - r["start_z_m"]) > tol_m or abs(dz_h - dz_r) > tol_m:
+            out.append(
+                f"- {task}: the human wrist starts at z = {h['start_z_m']:.2f} m and reaches "
+                f"{100 * dz_h:.0f} cm down; the robot demos start at {r['start_z_m']:.2f} m and "
+                f"reach {100 * dz_r:.0f} cm down. The workspace fit of the retargeting, not the "
+                "policy, decides this gap; a prior trained on it starts fine-tuning from the wrong "
+                "heights."
             )
     return out
 
