@@ -5,11 +5,15 @@ World: a plate (a mocap container, see `containers`) and a cloth: a MuJoCo flex,
 (inextensible, free to bend, like a dish towel) and contacts with everything but itself. Cloth
 tasks step at 4 ms (the flex is the slowest part of the simulation).
 
-Simplification (documented): the cloth carries a small rigid grip tab (a clip, `TAB`) in the
-middle of one edge; the two middle vertices of that edge are pinned to it, `PIN_HEIGHT` above
-the tab's bottom face. (A 4 cm tab with the cloth at its mid-height was tried for the LEAP cage,
-which tips the 6 cm tab over as it pulls: LEAP cover 67 % -> 70-87 %, but gripper cover fell
-from >= 90 % to 25 %, so the tab stays as it is.) A flex this coarse
+Simplification (documented): the cloth carries a small rigid grip tab (a clip, `TAB`: 6 cm
+tall) in the middle of one edge; the two middle vertices of that edge are pinned to it,
+`PIN_HEIGHT` above the tab's bottom face. Cover with the LEAP hand uses `LEAP_COVER_TAB`
+instead, a 4 cm tab holding the cloth at its mid-height: the LEAP cage squeezes the 6 cm tab
+above the pinned row and the dragged cloth levers it over in the hand (LEAP cover train
+20-22/30 with every cage offset, closing order and lift tried; 26/30 with the low tab), while
+the gripper squeezes the low tab where the cloth is pinned (5/15), so the tab depends on the
+embodiment (`ClothTask.tab_for`; `build` reads the embodiment off the robot in the spec). A flex
+this coarse
 cannot be pinched between fingers, and pressing a hand on it and dragging does not carry it
 reliably (the soft contacts let the hand slip over a 6 x 6 grid), so the robot pulls the cloth
 by the tab, as a person pulls a towel by its corner.
@@ -57,6 +61,27 @@ TAB_NAME = "tab"
 TAB_HALF = (0.02, 0.025, 0.03)  # m, half-sizes of the grip tab
 TAB_MASS = 0.03  # kg
 PIN_HEIGHT = VERTEX_RADIUS  # m, the pinned cloth row's height above the tab's bottom face
+LEAP_ROOT = "leap_base"  # the LEAP hand's root body: its presence marks a LEAP scene
+
+
+@dataclasses.dataclass(frozen=True)
+class TabSpec:
+    """The grip tab: box half-sizes (m) and the pinned cloth row's height above its bottom (m)."""
+
+    half: tuple[float, float, float]
+    pin_height: float
+
+    def __post_init__(self) -> None:
+        if min(self.half) <= 0 or not 0 < self.pin_height <= 2 * self.half[2]:
+            raise ValueError(f"TabSpec: half-sizes must be > 0 and the pin on the tab, got {self}")
+
+
+TAB = TabSpec(TAB_HALF, PIN_HEIGHT)
+# cover with the LEAP hand: a 4 cm tab holding the cloth at its mid-height. The palm-down cage
+# squeezes the 6 cm tab above the pinned row, and the dragged cloth levers it over in the hand
+# (LEAP cover train 20-22/30 with every cage offset tried); the gripper squeezes this low tab
+# where the cloth is pinned (gripper cover 5/15), so it keeps `TAB`.
+LEAP_COVER_TAB = TabSpec((0.02, 0.025, 0.02), 0.02)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,18 +182,18 @@ CLOTH_TEST = (
 )
 
 
-def tab_object(c: ClothSpec) -> ObjectSpec:
+def tab_object(c: ClothSpec, tab: TabSpec = TAB) -> ObjectSpec:
     """The grip tab as an object (for the grasp planner); its frame is the tab body's."""
     dark = (*tuple(0.6 * v for v in c.rgba[:3]), 1.0)
-    return ObjectSpec(TAB_NAME, (Part("box", TAB_HALF),), TAB_MASS, dark)
+    return ObjectSpec(TAB_NAME, (Part("box", tab.half),), TAB_MASS, dark)
 
 
-def tab_offset(c: ClothSpec) -> float:
+def tab_offset(c: ClothSpec, tab: TabSpec = TAB) -> float:
     """m: from the tab's centre to the cloth's centre, along the tab's x axis."""
-    return TAB_HALF[0] + (c.n - 1) / 2 * c.spacing
+    return tab.half[0] + (c.n - 1) / 2 * c.spacing
 
 
-def _cloth_xml(c: ClothSpec) -> str:
+def _cloth_xml(c: ClothSpec, tab: TabSpec = TAB) -> str:
     """The tab body (free) holding the flexcomp; the middle vertices of the cloth's first row
     (vertex index = row * n + column) are pinned to the tab's +x face."""
     mid = c.n // 2
@@ -177,13 +202,13 @@ def _cloth_xml(c: ClothSpec) -> str:
     return f"""
 <mujoco>
  <worldbody>
-  <body name="{TAB_NAME}" pos="0 0 {TAB_HALF[2]}">
+  <body name="{TAB_NAME}" pos="0 0 {tab.half[2]}">
    <freejoint name="{TAB_NAME}_free"/>
-   <geom type="box" size="{TAB_HALF[0]} {TAB_HALF[1]} {TAB_HALF[2]}" mass="{TAB_MASS}" rgba="{dark}"
+   <geom type="box" size="{tab.half[0]} {tab.half[1]} {tab.half[2]}" mass="{TAB_MASS}" rgba="{dark}"
          condim="4" friction="1 0.01 0.0002"/>
    <flexcomp name="{CLOTH}" type="grid" count="{c.n} {c.n} 1"
              spacing="{c.spacing} {c.spacing} {c.spacing}"
-             pos="{tab_offset(c)} 0 {PIN_HEIGHT - TAB_HALF[2]}"
+             pos="{tab_offset(c, tab)} 0 {tab.pin_height - tab.half[2]}"
              radius="{VERTEX_RADIUS}" dim="2" mass="{c.mass}" rgba="{" ".join(map(str, c.rgba))}">
     <contact condim="3" solref="0.01 1" selfcollide="none" friction="{c.friction} 0.005 0.0001"
              priority="1"/>
@@ -240,11 +265,21 @@ class ClothTask(SimTask):
     leap_grasp: ClassVar[g.LeapGrasp | None] = None  # LEAP tab grasp (None: `leap_grasp_for`)
     lift_range: ClassVar[tuple[float, float]] = (0.03, 0.05)  # m, tab lift (grasp, not hook)
 
+    def tab_for(self, embodiment: Embodiment) -> TabSpec:
+        """The grip tab used with `embodiment` (default: `TAB` for both)."""
+        return TAB
+
     def build(self, spec: mujoco.MjSpec, v: ClothSpec) -> None:
         spec.option.timestep = TIMESTEP
         add_container(spec, v.plate, PLATE)
         frame = spec.worldbody.add_frame(pos=[0.0, 0.0, 0.0])
-        spec.attach(mujoco.MjSpec.from_string(_cloth_xml(v)), frame=frame, prefix=PREFIX)
+        leap = spec.body(LEAP_ROOT) is not None  # the robot is in the spec already
+        tab = self.tab_for(Embodiment.LEAP if leap else Embodiment.GRIPPER)
+        spec.attach(mujoco.MjSpec.from_string(_cloth_xml(v, tab)), frame=frame, prefix=PREFIX)
+
+    def _model_tab(self, model: mujoco.MjModel) -> TabSpec:
+        leap = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, LEAP_ROOT) >= 0
+        return self.tab_for(Embodiment.LEAP if leap else Embodiment.GRIPPER)
 
     def sample(self, rng: np.random.Generator, variant: ClothSpec, split: Split) -> dict[str, Any]:
         wide = 0.01 if Split(split) is Split.TEST else 0.0
@@ -270,13 +305,14 @@ class ClothTask(SimTask):
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> None:
         v = self.variant(state["variant"])
+        tab = self._model_tab(model)
         place_container(model, data, PLATE, state["plate_xy"], TABLE_Z)
         yaw = state["cloth_yaw"]
         c, s = math.cos(yaw), math.sin(yaw)
         rot = np.array([[c, -s], [s, c]])
-        tab_xy = np.asarray(state["cloth_xy"]) - rot @ np.array([tab_offset(v), 0.0])
+        tab_xy = np.asarray(state["cloth_xy"]) - rot @ np.array([tab_offset(v, tab), 0.0])
         on_plate = np.linalg.norm(tab_xy - np.asarray(state["plate_xy"])) <= v.plate.radius
-        tab_z = TABLE_Z + TAB_HALF[2] + 0.001 + (v.plate.rim_height if on_plate else 0.0)
+        tab_z = TABLE_Z + tab.half[2] + 0.001 + (v.plate.rim_height if on_plate else 0.0)
         adr = model.joint(PREFIX + TAB_NAME + "_free").qposadr[0]
         data.qpos[adr : adr + 3] = (tab_xy[0], tab_xy[1], tab_z)
         data.qpos[adr + 3 : adr + 7] = (math.cos(yaw / 2), 0, 0, math.sin(yaw / 2))
@@ -319,9 +355,10 @@ class ClothTask(SimTask):
         dropped behind the tab, dragged back. Gripper: grasp the tab, lift it 3-5 cm, carry it.
         """
         st = episode.state
+        tab = self.tab_for(episode.embodiment)
         yaw = st["cloth_yaw"]
         rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
-        tab_xy = np.asarray(st["cloth_xy"]) - rot @ np.array([tab_offset(variant), 0.0])
+        tab_xy = np.asarray(st["cloth_xy"]) - rot @ np.array([tab_offset(variant, tab), 0.0])
         on_plate = np.linalg.norm(tab_xy - np.asarray(st["plate_xy"])) <= variant.plate.radius
         base = TABLE_Z + (variant.plate.rim_height if on_plate else 0.0)
         pull = np.asarray(tab_target, float) - tab_xy
@@ -330,17 +367,17 @@ class ClothTask(SimTask):
         hand_yaw = math.atan2(-unit[1], -unit[0]) + rng.normal(0.0, 0.05)
         if episode.embodiment is Embodiment.LEAP and self.leap_hook:
             # the far face of the tab, seen along the fingers (the tab is about square)
-            reach = TAB_HALF[0] + 0.004
+            reach = tab.half[0] + 0.004
             back = PIP_AHEAD - reach - 0.01 + rng.normal(0.0, 0.002)
-            grasp = np.array([*(tab_xy + unit * back), base + 2 * TAB_HALF[2] + 0.035])
+            grasp = np.array([*(tab_xy + unit * back), base + 2 * tab.half[2] + 0.035])
             grasp_w = g.yaw_wrist(grasp, hand_yaw)
             pre, closed = LEAP_HOOK_PRE.copy(), LEAP_HOOK.copy()
             lift = 0.0
         else:
             jitter = rng.normal(0.0, [0.003, 0.003, 0.002])
             gp = g.grasp_plan(
-                tab_object(variant),
-                np.array([*tab_xy, base + TAB_HALF[2]]),
+                tab_object(variant, tab),
+                np.array([*tab_xy, base + tab.half[2]]),
                 yaw,
                 episode.embodiment,
                 jitter,
@@ -386,6 +423,9 @@ class CoverTask(ClothTask):
     leap_hook: ClassVar[bool] = False  # the tab climbs the plate's edge: grasp and lift it
     carry_weight: ClassVar[tuple[float, float]] = (2.4, 2.8)  # a slower pull: the cage holds
 
+    def tab_for(self, embodiment: Embodiment) -> TabSpec:
+        return LEAP_COVER_TAB if Embodiment(embodiment) is Embodiment.LEAP else TAB
+
     def success(self, model, data, state) -> bool:
         return self.coverage(model, data, state) >= COVERED
 
@@ -396,7 +436,7 @@ class CoverTask(ClothTask):
         # bring the cloth's centre onto the plate's: the tab ends `tab_offset` past the plate
         plate, cloth = np.asarray(st["plate_xy"]), np.asarray(st["cloth_xy"])
         unit = (plate - cloth) / np.linalg.norm(plate - cloth)
-        target = plate + unit * tab_offset(variant)
+        target = plate + unit * tab_offset(variant, self.tab_for(episode.embodiment))
         return self.pull_expert(episode, variant, start, rng, target)
 
 
@@ -412,7 +452,12 @@ class UncoverTask(ClothTask):
     ) -> ExpertPlan:
         st = episode.state
         # the cloth's near edge ends 3-5 cm past the plate's rim
-        dist = variant.plate.radius + variant.size + TAB_HALF[0] + rng.uniform(0.03, 0.05)
+        dist = (
+            variant.plate.radius
+            + variant.size
+            + self.tab_for(episode.embodiment).half[0]
+            + rng.uniform(0.03, 0.05)
+        )
         target = np.asarray(st["plate_xy"]) + np.array([0.0, st["pull_side"] * dist])
         return self.pull_expert(episode, variant, start, rng, target)
 

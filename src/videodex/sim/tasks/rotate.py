@@ -4,22 +4,27 @@ World and initial state as pick (objects with a clear heading: bars, T, L, mugs,
 Success: at the end the object rests on the table (lifted < 1.5 cm, tilted < 25 deg), within
 6 cm of where it started, its heading turned by at least `MIN_TURN` (headings are compared
 modulo 180 deg, so a bar turned by 90 deg counts as 90 deg).
-Expert: grasp as in pick, lift 3 cm, turn the wrist 55-80 deg about the vertical through the
-object's centre (towards the robot's centre line), put it down, open, back off upwards.
+Expert: grasp as in pick (the level cage grasp), lift 2.5-3.5 cm, turn the wrist 65-85 deg
+about the vertical through the object's grip point in the hand, put it down, open, back off
+upwards. LEAP, objects squeezed across more than `RotateTask.leap_wide` (5.5 cm): an L or T
+is grasped by its narrowest arm (`narrow_part`) and turned about the object's origin; other
+wide objects are lifted only 1-1.5 cm (the cage does not hold them off the table).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
 
-from videodex.data.trajectory import Task
+from videodex.data.trajectory import Embodiment, Task
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
-from videodex.sim.objects import ObjectSpec, Split, quat_yaw
+from videodex.sim.ik import pose_to_wrist, wrist_to_pose
+from videodex.sim.objects import ObjectSpec, Part, Split, quat_yaw
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks import catalog
 from videodex.sim.tasks.base import Episode, ExpertPlan
@@ -52,7 +57,14 @@ class RotateTask(PickTask):
     train_variants = catalog.ROTATE_TRAIN
     test_variants = catalog.ROTATE_TEST
     regions = ROTATE_REGIONS
-    lift_range: ClassVar[tuple[float, float]] = (0.025, 0.035)  # m
+    lift_range: ClassVar[tuple[float, float]] = (0.025, 0.035)  # m, gripper
+    # LEAP, objects squeezed across more than `leap_wide`: barely lifted. The cage does not hold
+    # them off the table; lifted 3 cm they stay behind and the turn sweeps them aside. (All
+    # objects barely lifted: test 11/30 -> 18/30 but train 28/30 -> 16/30, where the narrower
+    # objects, held, then drag on the table and slip.)
+    leap_wide: ClassVar[float] = 0.055  # m
+    leap_wide_lift_range: ClassVar[tuple[float, float]] = (0.01, 0.015)  # m
+    leap_part_grasp: ClassVar[bool] = True  # LEAP, wide multi-part objects: grasp a narrow arm
     turn_range: ClassVar[tuple[float, float]] = (65.0, 85.0)  # deg
     turn_weight: ClassVar[tuple[float, float]] = (1.8, 2.2)
     turn_sign: ClassVar[float] = -1.0  # 0: towards the centre line; +-1: always that way
@@ -85,9 +97,22 @@ class RotateTask(PickTask):
         st = episode.state
         c = np.array([*st["object_xy"], TABLE_Z + variant.half_height])
         jitter = rng.normal(0.0, [0.003, 0.003, 0.002])
-        gp = g.grasp_plan(
-            variant, c, st["object_yaw"], episode.embodiment, jitter, leap=self.leap_grasp
-        )
+        _, width = g.grasp_yaw(variant, st["object_yaw"])
+        leap = episode.embodiment is Embodiment.LEAP
+        wide = leap and width > self.leap_wide
+        part = narrow_part(variant, self.leap_wide) if wide and self.leap_part_grasp else None
+        if part is not None:
+            # an L or T too wide for the cage: grasp its narrow arm, turn about the origin
+            sub, centre = part_object(variant, part, c, st["object_yaw"])
+            gp = g.grasp_plan(
+                sub, centre, st["object_yaw"], episode.embodiment, jitter, leap=self.leap_grasp
+            )
+            pivot, wide = c, False
+        else:
+            gp = g.grasp_plan(
+                variant, c, st["object_yaw"], episode.embodiment, jitter, leap=self.leap_grasp
+            )
+            pivot = gp.grip
         # turn towards the centre line: the hand's yaw heads back towards 0
         sign = -np.sign(gp.yaw) if abs(gp.yaw) > 0.1 else rng.choice([-1.0, 1.0])
         if self.turn_sign:
@@ -97,9 +122,9 @@ class RotateTask(PickTask):
         above = gp.wrist.copy()
         above[2] += rng.uniform(0.07, 0.1)
         lifted = gp.wrist.copy()
-        lifted[2] += rng.uniform(*self.lift_range)
-        turned = turn_about(lifted, gp.grip, turn)
-        down = turn_about(gp.wrist, gp.grip, turn)
+        lifted[2] += rng.uniform(*(self.leap_wide_lift_range if wide else self.lift_range))
+        turned = turn_about(lifted, pivot, turn)
+        down = turn_about(gp.wrist, pivot, turn)
         down[2] += 0.005
         release = down.copy()
         away = down.copy()
@@ -119,20 +144,38 @@ class RotateTask(PickTask):
         return ExpertPlan(wrist, hand)
 
 
+def narrow_part(obj: ObjectSpec, max_width: float, min_length: float = 0.055) -> Part | None:
+    """The part of a multi-part `obj` with the narrowest horizontal side, if that is at most
+    `max_width` m across and its long side at least `min_length` m (an arm, not a handle)."""
+    if len(obj.parts) < 2:
+        return None
+    best = None
+    for p in obj.parts:
+        ext = 2 * p.half_extents()[:2]
+        if min(ext) <= max_width and max(ext) >= min_length:
+            if best is None or min(ext) < min(2 * best.half_extents()[:2]):
+                best = p
+    return best
+
+
+def part_object(
+    obj: ObjectSpec, part: Part, centre: np.ndarray, yaw: float
+) -> tuple[ObjectSpec, np.ndarray]:
+    """`part` of `obj` (origin at `centre` (3,) m, turned `yaw` rad) as an object of its own,
+    and its centre (3,) m in the world."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    px, py, pz = part.pos
+    world = np.asarray(centre, float) + np.array([c * px - s * py, s * px + c * py, pz])
+    sub = dataclasses.replace(obj, parts=(Part(part.shape, part.size),))
+    return sub, world
+
+
 def turn_about(wrist: np.ndarray, centre: np.ndarray, angle: float) -> np.ndarray:
     """The wrist (6,) turned by `angle` rad about the vertical line through `centre` (3,)."""
     c, s = math.cos(angle), math.sin(angle)
-    out = np.asarray(wrist, float).copy()
-    d = out[:2] - centre[:2]
-    out[:2] = centre[:2] + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
-    # a turn about world z is a turn about -z in the nominal wrist frame (see grasp.yaw_wrist)
-    out[3:] = g.yaw_wrist(out[:3], _yaw_of(wrist) + angle)[3:]
-    return out
-
-
-def _yaw_of(wrist: np.ndarray) -> float:
-    """Yaw (rad) of a wrist whose rotation vector is a pure turn about the nominal z axis."""
-    rv = np.asarray(wrist[3:], float)
-    if abs(rv[0]) > 1e-6 or abs(rv[1]) > 1e-6:
-        raise ValueError(f"wrist rotation {rv} is not a pure yaw")
-    return -float(rv[2])
+    pos, rot = wrist_to_pose(np.asarray(wrist, float))
+    d = pos[:2] - centre[:2]
+    new = pos.copy()
+    new[:2] = centre[:2] + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return pose_to_wrist(new, turn @ rot)

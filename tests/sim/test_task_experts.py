@@ -1,0 +1,106 @@
+"""Task experts' helpers: turning a wrist about a vertical, grasping an arm of an L, and the
+cover task's LEAP grip tab."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from videodex.data.trajectory import Embodiment, Task
+from videodex.sim.experts import grasp as g
+from videodex.sim.ik import wrist_to_pose
+from videodex.sim.scene import TABLE_Z
+from videodex.sim.tasks import catalog, cloth
+from videodex.sim.tasks.rotate import narrow_part, part_object, turn_about
+
+
+def _obj(objects, name):
+    return next(o for o in objects if o.name == name)
+
+
+def test_turn_about_moves_the_wrist_on_a_circle_and_turns_it_by_the_angle() -> None:
+    centre = np.array([0.55, 0.02, TABLE_Z + 0.03])
+    level = g.yaw_wrist(np.array([0.42, -0.03, TABLE_Z + 0.08]), 0.3)
+    out = turn_about(level, centre, 0.7)
+    # a level wrist stays a pure yaw: the old yaw plus the angle
+    np.testing.assert_allclose(out, g.yaw_wrist(out[:3], 1.0), atol=1e-9)
+    # a pitched wrist (tall objects' grasp) keeps its pitch and is turned about world z
+    pitched = g.pitch_about(level, centre, 0.3)
+    out = turn_about(pitched, centre, -0.9)
+    p0, r0 = wrist_to_pose(pitched)
+    p1, r1 = wrist_to_pose(out)
+    c, s = math.cos(-0.9), math.sin(-0.9)
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(r1, rz @ r0, atol=1e-9)
+    np.testing.assert_allclose(p1 - centre, rz @ (p0 - centre), atol=1e-9)
+
+
+def test_narrow_part_picks_an_arm_long_enough_for_the_cage() -> None:
+    ell = _obj(catalog.ROTATE_TEST, "brown_ell")  # bar 3.6 x 10 cm, arm 6 x 3 cm
+    arm = narrow_part(ell, 0.055)
+    assert arm is ell.parts[1]
+    assert narrow_part(ell, 0.02) is None  # nothing that narrow
+    # the T: its bar (3.6 x 10 cm), not the stem (3 cm wide but 5 cm long: too short)
+    tee = _obj(catalog.ROTATE_TRAIN, "yellow_tee")
+    assert narrow_part(tee, 0.055) is tee.parts[0]
+    # the mug's handle and one-part objects are not arms
+    assert narrow_part(_obj(catalog.ROTATE_TEST, "navy_big_mug"), 0.055) is None
+    assert narrow_part(_obj(catalog.ROTATE_TRAIN, "red_bar"), 0.055) is None
+
+
+def test_part_object_places_the_arm_in_the_world() -> None:
+    ell = _obj(catalog.ROTATE_TEST, "brown_ell")
+    arm = ell.parts[1]
+    centre = np.array([0.5, 0.1, TABLE_Z + ell.half_height])
+    sub, world = part_object(ell, arm, centre, math.pi / 2)
+    # the arm sits at (+x 4.5, +y 3.5) cm in the object frame; turned a quarter: (-3.5, +4.5)
+    np.testing.assert_allclose(world, centre + np.array([-arm.pos[1], arm.pos[0], 0.0]))
+    assert len(sub.parts) == 1 and sub.parts[0].pos == (0.0, 0.0, 0.0)
+    np.testing.assert_allclose(sub.high - sub.low, 2 * np.asarray(arm.size))
+    # the cage squeezes the arm across its 3 cm side
+    _, width = g.grasp_yaw(sub, math.pi / 2)
+    np.testing.assert_allclose(width, 0.03)
+
+
+def test_tab_spec_rejects_a_pin_off_the_tab() -> None:
+    with pytest.raises(ValueError, match="pin"):
+        cloth.TabSpec((0.02, 0.025, 0.02), 0.05)
+    with pytest.raises(ValueError, match="half-sizes"):
+        cloth.TabSpec((0.0, 0.025, 0.02), 0.01)
+
+
+def test_only_leap_cover_uses_the_low_tab() -> None:
+    cover, uncover = cloth.CoverTask(), cloth.UncoverTask()
+    assert cover.tab_for(Embodiment.LEAP) is cloth.LEAP_COVER_TAB
+    assert cover.tab_for(Embodiment.GRIPPER) is cloth.TAB
+    assert uncover.tab_for(Embodiment.LEAP) is cloth.TAB
+    low = cloth.LEAP_COVER_TAB
+    assert low.half[2] < cloth.TAB.half[2]
+    np.testing.assert_allclose(low.pin_height, low.half[2])  # the cloth at mid-height
+
+
+@pytest.mark.parametrize("embodiment", [Embodiment.LEAP, Embodiment.GRIPPER])
+def test_cover_world_builds_and_rests_the_embodiments_tab(embodiment: Embodiment) -> None:
+    from videodex.sim.env import build_model
+    from videodex.sim.tasks import make_episode
+
+    ep = make_episode(Task.COVER, "train", embodiment, 0, 0)
+    model, _ = build_model(Task.COVER, ep.variant, embodiment)
+    tab = cloth.CoverTask().tab_for(embodiment)
+    body = model.body(cloth.PREFIX + cloth.TAB_NAME).id
+    geom = int(np.flatnonzero(model.geom_bodyid == body)[0])
+    np.testing.assert_allclose(model.geom_size[geom], tab.half)
+    data = mujoco.MjData(model)
+    cloth.CoverTask().reset(model, data, ep.state)
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.xpos[body][2], TABLE_Z + tab.half[2] + 0.001, atol=1e-9)
+    # the pinned cloth row sits at the tab's pin height
+    fid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, cloth.PREFIX + cloth.CLOTH)
+    verts = data.flexvert_xpos[
+        model.flex_vertadr[fid] : model.flex_vertadr[fid] + model.flex_vertnum[fid]
+    ]
+    pinned_z = np.min(np.abs(verts[:, 2] - (TABLE_Z + tab.pin_height + 0.001)))
+    assert pinned_z < 1e-6
