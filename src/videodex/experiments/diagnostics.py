@@ -187,8 +187,9 @@ def shape_reading(
             out.append(
                 f"- {task}: the human wrist starts at z = {h['start_z_m']:.2f} m and reaches "
                 f"{100 * dz_h:.0f} cm down; the robot demos start at {r['start_z_m']:.2f} m and "
-                f"reach {100 * dz_r:.0f} cm down. The workspace fit of the retargeting, not the "
-                "policy, decides this gap; a prior trained on it starts fine-tuning from the wrong "
+                f"reach {100 * dz_r:.0f} cm down. The retargeting's workspace fit (each path "
+                "centred in a fixed box, scaled at most to fit) sets the start height, the clip's "
+                "own motion the reach; a prior trained on it starts fine-tuning from the wrong "
                 "heights."
             )
     return out
