@@ -64,47 +64,6 @@ def _stage_lines(out: Path) -> list[str]:
     return [*lines, ""]
 
 
-def _figure6_lines(out: Path, scale: Scale, n_demos: int) -> list[str]:
-    """Figure 6 on place (the action prior before any robot data vs the visual prior only),
-    from the demo's cached stages, as a report section."""
-    from videodex.experiments.cache import StageCache
-    from videodex.experiments.cells import Context
-    from videodex.experiments.figure6 import run_figure6
-
-    ctx = Context(StageCache(out / "cache"), scale, DEMO_TASKS)
-    l1 = run_figure6(ctx, out / "figure6", Task.PLACE, n_demos=n_demos)
-    lines = ["## Figure 6: the action prior before any robot data (place, test objects)", "",
-             f"Mean L1 distance per step to {n_demos} robot demos on test objects:", "",
-             "| network | wrist position (m) | all |", "|---|---|---|"]  # fmt: skip
-    lines += [f"| {k} | {v['wrist_pos']:.3f} | {v['all']:.3f} |" for k, v in l1.items()]
-    return [*lines, "", "![figure 6](figure6/figure6.png)", ""]
-
-
-def _stage_lines(out: Path) -> list[str]:
-    """Where the time went: wall seconds per stage kind (when it was computed, not reused)."""
-    from videodex.experiments.cache import StageCache
-
-    times = StageCache(out / "cache").wall_times()
-    lines = ["## Stage times", "", "| stage | outputs | wall (s) |", "|---|---|---|"]
-    lines += [f"| {k} | {n} | {t:.0f} |" for k, (n, t) in times.items()]
-    return [*lines, ""]
-
-
-def _diagnostics(out: Path, scale: Scale) -> list[str]:
-    """The report's Diagnostics section (from the cached stages); a failure is logged, not
-    fatal: the table is the demo's result."""
-    from videodex.experiments.cache import StageCache
-    from videodex.experiments.cells import Context
-    from videodex.experiments.diagnostics import diagnose
-    from videodex.experiments.tables import VIDEODEX
-
-    try:
-        return diagnose(Context(StageCache(out / "cache"), scale, DEMO_TASKS), VIDEODEX, DEMO_TASKS)
-    except Exception as e:  # the section says what went wrong instead
-        log.exception("demo diagnostics failed")
-        return ["## Diagnostics", "", f"Not computed: {type(e).__name__}: {e}", ""]
-
-
 def _copy_videos(records: list[CellRecord], dest: Path, per_cell: int = 1) -> list[Path]:
     """A rollout video or two of each cell, copied next to the report."""
     dest.mkdir(parents=True, exist_ok=True)
