@@ -94,7 +94,7 @@ def test_cover_world_builds_and_rests_the_embodiments_tab(embodiment: Embodiment
     geom = int(np.flatnonzero(model.geom_bodyid == body)[0])
     np.testing.assert_allclose(model.geom_size[geom], tab.half)
     data = mujoco.MjData(model)
-    cloth.CoverTask().reset(model, data, ep.state)
+    cloth.CoverTask().reset(model, data, ep.state, embodiment)
     mujoco.mj_forward(model, data)
     np.testing.assert_allclose(data.xpos[body][2], TABLE_Z + tab.half[2] + 0.001, atol=1e-9)
     # the pinned cloth row sits at the tab's pin height

@@ -37,7 +37,7 @@ def build_model(
     """Compile the scene of `task` with object `variant` and the robot `embodiment` (cached)."""
     impl = get_task(task)
     spec, names = scene_spec(embodiment)
-    impl.build(spec, impl.variant(variant))
+    impl.build(spec, impl.variant(variant), embodiment)
     return spec.compile(), names
 
 
@@ -102,7 +102,7 @@ class SimEnv:
         d.ctrl[self.arm_act] = q
         hand = hand_open(self.embodiment)
         set_hand_state(m, d, self.names, hand)
-        self.impl.reset(m, d, episode.state)
+        self.impl.reset(m, d, episode.state, self.embodiment)
         mujoco.mj_forward(m, d)
         for _ in range(round(RESET_SETTLE / m.opt.timestep)):
             mujoco.mj_step(m, d)

@@ -83,8 +83,8 @@ class SimTask(abc.ABC):
         raise SimError(f"task {self.task.value}: unknown variant {name!r}")
 
     @abc.abstractmethod
-    def build(self, spec: mujoco.MjSpec, variant: Any) -> None:
-        """Add the task's bodies for `variant` to the scene spec."""
+    def build(self, spec: mujoco.MjSpec, variant: Any, embodiment: Embodiment) -> None:
+        """Add the task's bodies for `variant` to the scene spec of `embodiment`'s robot."""
 
     @abc.abstractmethod
     def sample(self, rng: np.random.Generator, variant: Any, split: Split) -> dict[str, Any]:
@@ -92,8 +92,15 @@ class SimTask(abc.ABC):
         location ranges."""
 
     @abc.abstractmethod
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> None:
-        """Write `state` into `data` (qpos of the task's bodies); the caller runs mj_forward."""
+    def reset(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        state: dict[str, Any],
+        embodiment: Embodiment,
+    ) -> None:
+        """Write `state` into `data` (qpos of the task's bodies) in the world `build` made for
+        `embodiment`; the caller runs mj_forward."""
 
     @abc.abstractmethod
     def success(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> bool:

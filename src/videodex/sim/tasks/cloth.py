@@ -12,7 +12,7 @@ instead, a 4 cm tab holding the cloth at its mid-height: the LEAP cage squeezes 
 above the pinned row and the dragged cloth levers it over in the hand (LEAP cover train
 20-22/30 with every cage offset, closing order and lift tried; 26/30 with the low tab), while
 the gripper squeezes the low tab where the cloth is pinned (5/15), so the tab depends on the
-embodiment (`ClothTask.tab_for`; `build` reads the embodiment off the robot in the spec). A flex
+embodiment (`ClothTask.tab_for`, which `build` and `reset` are given). A flex
 this coarse
 cannot be pinched between fingers, and pressing a hand on it and dragging does not carry it
 reliably (the soft contacts let the hand slip over a 6 x 6 grid), so the robot pulls the cloth
@@ -61,7 +61,6 @@ TAB_NAME = "tab"
 TAB_HALF = (0.02, 0.025, 0.03)  # m, half-sizes of the grip tab
 TAB_MASS = 0.03  # kg
 PIN_HEIGHT = VERTEX_RADIUS  # m, the pinned cloth row's height above the tab's bottom face
-LEAP_ROOT = "leap_base"  # the LEAP hand's root body: its presence marks a LEAP scene
 
 
 @dataclasses.dataclass(frozen=True)
@@ -269,17 +268,12 @@ class ClothTask(SimTask):
         """The grip tab used with `embodiment` (default: `TAB` for both)."""
         return TAB
 
-    def build(self, spec: mujoco.MjSpec, v: ClothSpec) -> None:
+    def build(self, spec: mujoco.MjSpec, v: ClothSpec, embodiment: Embodiment) -> None:
         spec.option.timestep = TIMESTEP
         add_container(spec, v.plate, PLATE)
         frame = spec.worldbody.add_frame(pos=[0.0, 0.0, 0.0])
-        leap = spec.body(LEAP_ROOT) is not None  # the robot is in the spec already
-        tab = self.tab_for(Embodiment.LEAP if leap else Embodiment.GRIPPER)
-        spec.attach(mujoco.MjSpec.from_string(_cloth_xml(v, tab)), frame=frame, prefix=PREFIX)
-
-    def _model_tab(self, model: mujoco.MjModel) -> TabSpec:
-        leap = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, LEAP_ROOT) >= 0
-        return self.tab_for(Embodiment.LEAP if leap else Embodiment.GRIPPER)
+        xml = _cloth_xml(v, self.tab_for(embodiment))
+        spec.attach(mujoco.MjSpec.from_string(xml), frame=frame, prefix=PREFIX)
 
     def sample(self, rng: np.random.Generator, variant: ClothSpec, split: Split) -> dict[str, Any]:
         wide = 0.01 if Split(split) is Split.TEST else 0.0
@@ -303,9 +297,15 @@ class ClothTask(SimTask):
             "pull_side": side,
         }
 
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> None:
+    def reset(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        state: dict[str, Any],
+        embodiment: Embodiment,
+    ) -> None:
         v = self.variant(state["variant"])
-        tab = self._model_tab(model)
+        tab = self.tab_for(embodiment)
         place_container(model, data, PLATE, state["plate_xy"], TABLE_Z)
         yaw = state["cloth_yaw"]
         c, s = math.cos(yaw), math.sin(yaw)

@@ -176,7 +176,7 @@ class OpenTask(SimTask):
     test_variants = DRAWER_TEST
     hook_offsets: ClassVar[tuple[float, float]] = (0.05, 0.07)  # m: palm-side, below the MCPs
 
-    def build(self, spec: mujoco.MjSpec, v: DrawerSpec) -> None:
+    def build(self, spec: mujoco.MjSpec, v: DrawerSpec, embodiment: Embodiment) -> None:
         """Cabinet frame: the origin is the middle of its front face's bottom edge, on the table."""
         cab = spec.worldbody.add_body(name=CABINET, mocap=True, pos=[0.64, 0.0, TABLE_Z])
         w2, d2, t = v.width / 2, DEPTH / 2, 0.01
@@ -240,7 +240,13 @@ class OpenTask(SimTask):
             "cabinet_yaw": float(rng.uniform(-math.radians(8), math.radians(8))),
         }
 
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> None:
+    def reset(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        state: dict[str, Any],
+        embodiment: Embodiment,
+    ) -> None:
         mid = model.body(CABINET).mocapid[0]
         x, y = state["cabinet_xy"]
         yaw = state["cabinet_yaw"]

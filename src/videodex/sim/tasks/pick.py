@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 
-from videodex.data.trajectory import Task
+from videodex.data.trajectory import Embodiment, Task
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
 from videodex.sim.objects import ObjectSpec, Split, add_object, yaw_quat
@@ -79,14 +79,20 @@ class PickTask(SimTask):
     # objects >= 7.5 cm tall)
     leap_grasp: ClassVar[g.LeapGrasp | None] = None
 
-    def build(self, spec: mujoco.MjSpec, variant: ObjectSpec) -> None:
+    def build(self, spec: mujoco.MjSpec, variant: ObjectSpec, embodiment: Embodiment) -> None:
         add_object(spec, variant, OBJECT)
 
     def sample(self, rng: np.random.Generator, variant: ObjectSpec, split: Split) -> dict[str, Any]:
         x, y, yaw = self.regions[Split(split)].sample(rng)
         return {"object_xy": [x, y], "object_yaw": yaw}
 
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> None:
+    def reset(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        state: dict[str, Any],
+        embodiment: Embodiment,
+    ) -> None:
         obj = self.variant(state["variant"])
         place_object(model, data, obj, *state["object_xy"], state["object_yaw"])
 

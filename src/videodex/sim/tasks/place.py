@@ -82,7 +82,7 @@ class PlaceTask(SimTask):
                 return c
         raise KeyError(name)
 
-    def build(self, spec: mujoco.MjSpec, variant: ObjectSpec) -> None:
+    def build(self, spec: mujoco.MjSpec, variant: ObjectSpec, embodiment: Embodiment) -> None:
         add_object(spec, variant, OBJECT)
         for c in self.containers(self._split_of(variant)):
             add_container(spec, c, c.name)
@@ -99,7 +99,13 @@ class PlaceTask(SimTask):
             "container_xy": [float(rng.uniform(*cx)), -side * float(rng.uniform(*cy))],
         }
 
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> None:
+    def reset(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        state: dict[str, Any],
+        embodiment: Embodiment,
+    ) -> None:
         obj = self.variant(state["variant"])
         place_object(model, data, obj, *state["object_xy"], state["object_yaw"])
         for c in self.containers(self._split_of(obj)):

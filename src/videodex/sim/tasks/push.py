@@ -46,7 +46,7 @@ class PushTask(SimTask):
     train_variants = catalog.PUSH_TRAIN
     test_variants = catalog.PUSH_TEST
 
-    def build(self, spec: mujoco.MjSpec, variant: ObjectSpec) -> None:
+    def build(self, spec: mujoco.MjSpec, variant: ObjectSpec, embodiment: Embodiment) -> None:
         add_object(spec, variant, OBJECT)
 
     def sample(self, rng: np.random.Generator, variant: ObjectSpec, split: Split) -> dict[str, Any]:
@@ -57,7 +57,13 @@ class PushTask(SimTask):
             "push_dir": float(rng.uniform(-math.radians(25), math.radians(25))),
         }
 
-    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]) -> None:
+    def reset(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        state: dict[str, Any],
+        embodiment: Embodiment,
+    ) -> None:
         obj = self.variant(state["variant"])
         place_object(model, data, obj, *state["object_xy"], state["object_yaw"])
 
