@@ -112,8 +112,10 @@ def _diagnostics(ctx: Context, rows, tasks: tuple[Task, ...], records) -> list[s
     from videodex.experiments.diagnostics import diagnose
 
     row = next((r for r in rows if r.recipe.uses_human and r.recipe.human_task is None), None)
-    ran = {Task(r.task) for r in records if r.result and row is not None and r.row == row.label}
-    if row is None or not ran:
+    if row is None:
+        return None
+    ran = {Task(r.task) for r in records if r.result and r.row == row.label}
+    if not ran:
         return None
     try:
         return diagnose(ctx, row.recipe, tuple(t for t in tasks if t in ran))
