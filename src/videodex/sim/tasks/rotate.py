@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from videodex.data.trajectory import Embodiment, Task
+from videodex.geometry.so3 import rot_z
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
 from videodex.sim.ik import pose_to_wrist, wrist_to_pose
@@ -163,19 +164,15 @@ def part_object(
 ) -> tuple[ObjectSpec, np.ndarray]:
     """`part` of `obj` (origin at `centre` (3,) m, turned `yaw` rad) as an object of its own,
     and its centre (3,) m in the world."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    px, py, pz = part.pos
-    world = np.asarray(centre, float) + np.array([c * px - s * py, s * px + c * py, pz])
+    world = np.asarray(centre, float) + rot_z(yaw) @ np.asarray(part.pos, float)
     sub = dataclasses.replace(obj, parts=(Part(part.shape, part.size),))
     return sub, world
 
 
 def turn_about(wrist: np.ndarray, centre: np.ndarray, angle: float) -> np.ndarray:
     """The wrist (6,) turned by `angle` rad about the vertical line through `centre` (3,)."""
-    c, s = math.cos(angle), math.sin(angle)
     pos, rot = wrist_to_pose(np.asarray(wrist, float))
-    d = pos[:2] - centre[:2]
+    turn = rot_z(angle)
     new = pos.copy()
-    new[:2] = centre[:2] + np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
-    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    new[:2] = centre[:2] + (turn[:2, :2] @ (pos[:2] - centre[:2]))
     return pose_to_wrist(new, turn @ rot)
