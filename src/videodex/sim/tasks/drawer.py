@@ -7,9 +7,12 @@ slide damping and friction, colours. Initial state: cabinet front x in [0.62, 0.
 [-0.08, 0.08] m (test: [0.61, 0.67], [-0.11, 0.11]), yaw +-8 deg, the drawer closed.
 Success: the drawer is at least `MIN_OPEN` open at the end.
 Expert: LEAP: the hand upright, palm towards the drawer, fingers straight up just in front of
-the bar; curl them over the bar and down behind it, pull 15-17 cm straight back; gripper:
-pointing into the cabinet at the bar's height, move in, close on the bar (fingers above and
-below it) and pull.
+the bar (reached through a via pose 5 cm higher and rolled 1 rad about the pulling direction,
+which keeps the arm's IK on the elbow-up wrist branch: `OpenTask.leap_via_height`); curl them
+over the bar and down behind it, pull 15-17 cm straight back; gripper: pointing into the
+cabinet at the bar's height, move in, close on the bar (fingers above and below it) and pull.
+LEAP, tried without gain: other hook offsets (+-1 cm), the hand tipped 0.2-0.5 rad about the
+bar's axis (fingers towards the cabinet: test 53/60 -> 38/60 and worse, they catch on it).
 """
 
 from __future__ import annotations
@@ -22,9 +25,10 @@ import mujoco
 import numpy as np
 
 from videodex.data.trajectory import Embodiment, Task
+from videodex.geometry.so3 import exp_so3
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
-from videodex.sim.ik import pose_to_wrist
+from videodex.sim.ik import pose_to_wrist, wrist_to_pose
 from videodex.sim.objects import Split
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks.base import Episode, ExpertPlan, SimTask
@@ -175,6 +179,14 @@ class OpenTask(SimTask):
     train_variants = DRAWER_TRAIN
     test_variants = DRAWER_TEST
     hook_offsets: ClassVar[tuple[float, float]] = (0.05, 0.07)  # m: palm-side, below the MCPs
+    # LEAP: reach a via pose first, `leap_via_height` (m) over the approach point and turned
+    # `leap_via_roll` (rad) about the pulling direction, then turn upright and come down (None:
+    # straight to the approach point). Straight there, the arm's IK (warm-started along the path)
+    # took the other wrist branch in 5/60 test episodes (joint 4 near 0, not +-pi), which puts the
+    # elbow (link 4) on the table: the hand never reached the bar (test 53/60 -> 60/60)
+    leap_via_height: ClassVar[float | None] = 0.05
+    leap_via_roll: ClassVar[float] = 1.0
+    leap_via_share: ClassVar[float] = 0.6  # of the approach's duration spent reaching the via pose
 
     def build(self, spec: mujoco.MjSpec, v: DrawerSpec, embodiment: Embodiment) -> None:
         """Cabinet frame: the origin is the middle of its front face's bottom edge, on the table."""
@@ -295,9 +307,16 @@ class OpenTask(SimTask):
         pulled = grasp_w.copy()
         pulled[:3] += out * pull
         s_wrist, s_hand = start[:6].astype(float), start[6:].astype(float)
-        keys = [
-            Key(s_wrist, s_hand),
-            Key(above, pre, weight=rng.uniform(1.3, 1.6), wobble=True),
+        keys = [Key(s_wrist, s_hand)]
+        w_above = rng.uniform(1.3, 1.6)
+        if episode.embodiment is Embodiment.LEAP and self.leap_via_height is not None:
+            vpos, vrot = wrist_to_pose(above)
+            vpos = vpos + np.array([0.0, 0.0, self.leap_via_height])
+            via = pose_to_wrist(vpos, exp_so3(self.leap_via_roll * out) @ vrot)
+            keys.append(Key(via, pre, weight=w_above * self.leap_via_share, wobble=True))
+            w_above *= 1.0 - self.leap_via_share
+        keys += [
+            Key(above, pre, weight=w_above, wobble=True),
             Key(grasp_w, pre, weight=rng.uniform(0.7, 0.9)),
             Key(grasp_w, closed, weight=rng.uniform(0.6, 0.8)),
             Key(pulled, closed, weight=rng.uniform(1.2, 1.5)),

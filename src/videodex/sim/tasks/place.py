@@ -8,11 +8,19 @@ plate, a pan and a pot; test containers: a bowl, a small plate and a wide pan in
 Success: at the end the object's centre lies over the container's inside (2.5 cm margin) and below
 with its lowest point below the rim's top, at rest (speed < 5 cm/s).
 Expert: grasp and lift over the rim (LEAP: 9-11 cm over it, gripper 5-7 cm), carry over the
-container, lower, open, back off. LEAP: the pitched cage grasp for tall objects.
+container, lower, open, back off. LEAP: the pitched cage grasp for tall objects; object-shaped
+choices (`PlaceTask._leap_grasp`, `_leap_yaw`): square boxes grasped 1 cm higher and 1 cm
+nearer the palm (the fingers otherwise land on the table in front of a small cube and catch it
+only on the lift) with the hand's yaw kept above -12 deg (a quarter turn up: negative yaws
+failed 60 %), long objects with the palm on their top, a mug straight ahead in the level cage.
+LEAP test split, N=60, seeds 0 / 1: 47/60 -> 53/60, 52/60 (train 55/60, 54/60). Tried without
+gain: slower lift or carry, a pause after a 1-2 cm lift, no carry wobble, the curled hand of
+rotate (much worse: small objects slip out), releasing lower.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import mujoco
@@ -48,6 +56,14 @@ CONTAINERS = {
 MARGIN = 0.025  # m
 
 
+def is_square_box(obj: ObjectSpec, tol: float = 0.002) -> bool:
+    """Whether `obj` is a single box whose two horizontal sides differ by at most `tol` m."""
+    if len(obj.parts) != 1 or obj.parts[0].shape != "box":
+        return False
+    hx, hy = obj.parts[0].size[:2]
+    return abs(hx - hy) <= tol / 2
+
+
 def _box(split: Split, key: str) -> tuple[tuple[float, float], tuple[float, float]]:
     wide = 0.02 if split is Split.TEST else 0.0
     if key == "object":
@@ -69,6 +85,28 @@ class PlaceTask(SimTask):
     # LEAP: higher. A cage-held object slides back into the palm as the lift starts and comes
     # off the table late, hanging lower than `LeapGrasp.carry_below` (test 19/30 -> 23/30)
     leap_clear_range: ClassVar[tuple[float, float]] = (0.09, 0.11)  # m
+    release_range: ClassVar[tuple[float, float]] = (0.01, 0.02)  # m, the bottom over the rim
+    lift_weight: ClassVar[tuple[float, float]] = (0.9, 1.1)  # relative durations: lift, carry
+    carry_weight: ClassVar[tuple[float, float]] = (1.3, 1.6)
+    # LEAP: lift the closed hand this far (m), pause, then lift on and carry (None: no pause)
+    leap_hold: ClassVar[float | None] = None
+    leap_carry_wobble: ClassVar[bool] = True
+    # LEAP: the hand kept straight ahead up to a wider squeeze (7.5 cm: a mug across its handle;
+    # turned a quarter the hand's yaw reaches 50-90 deg), and tall multi-part objects (a mug)
+    # held in the level cage, not the pitched one (mug, N=240: 30/40 -> 36/40)
+    leap_forward_width: ClassVar[float | None] = 0.075  # m
+    leap_tall_parts_grasp: ClassVar[g.LeapGrasp | None] = g.LEAP_GRASP
+    # LEAP, long objects (horizontal sides in a ratio >= `leap_long_aspect`: a bar, a dumbbell):
+    # the palm on their top (N=120, seeds 0 / 1: 29/40, 22/40 -> 34/40, 32/40; with the palm 2 cm
+    # above they spin in the cage on the lift and come down across the container's rim)
+    leap_long_aspect: ClassVar[float] = 2.0
+    leap_long_grasp: ClassVar[g.LeapGrasp | None] = g.LeapGrasp(above_top=0.0)
+    # LEAP, square boxes lower than `grasp.TALL` (None: `leap_grasp`)
+    leap_square_grasp: ClassVar[g.LeapGrasp | None] = g.LeapGrasp(back=0.13, above_top=0.03)
+    # LEAP, square boxes: a hand yaw below this (rad) is turned a quarter turn up (None: never)
+    leap_square_min_yaw: ClassVar[float | None] = math.radians(-12.0)
+    # LEAP: the closed hand (16,) rad (None: `grasp.LEAP_CAGE`)
+    leap_closed: ClassVar[tuple[float, ...] | None] = None
 
     def _split_of(self, variant: ObjectSpec) -> Split:
         return Split.TRAIN if variant in self.train_variants else Split.TEST
@@ -132,6 +170,33 @@ class PlaceTask(SimTask):
             and m["speed"] < 0.05
         )
 
+    def _leap_grasp(self, obj: ObjectSpec) -> g.LeapGrasp | None:
+        """The LEAP cage offsets for `obj` (None: `grasp.leap_grasp_for`)."""
+        low = obj.high[2] - obj.low[2] < g.TALL
+        if low and self.leap_square_grasp is not None and is_square_box(obj):
+            return self.leap_square_grasp
+        if not low and len(obj.parts) > 1 and self.leap_tall_parts_grasp is not None:
+            return self.leap_tall_parts_grasp
+        ext = np.sort((obj.high - obj.low)[:2])
+        if self.leap_long_grasp is not None and ext[1] >= self.leap_long_aspect * ext[0]:
+            return self.leap_long_grasp
+        return self.leap_grasp
+
+    def _leap_yaw(self, embodiment: Embodiment, obj: ObjectSpec, obj_yaw: float) -> float | None:
+        """The hand yaw (rad) for `obj` at `obj_yaw` rad (None: `grasp.grasp_yaw`'s choice)."""
+        if embodiment is not Embodiment.LEAP or self.leap_square_min_yaw is None:
+            return None
+        if not is_square_box(obj):
+            return None
+        yaw, _ = g.grasp_yaw(obj, obj_yaw, self.leap_forward_width)
+        return yaw + math.pi / 2 if yaw < self.leap_square_min_yaw else yaw
+
+    def _leap_closed(self, embodiment: Embodiment, obj: ObjectSpec) -> np.ndarray | None:
+        """The closed hand for `obj` (None: the grasp's default)."""
+        if embodiment is not Embodiment.LEAP or self.leap_closed is None:
+            return None
+        return np.asarray(self.leap_closed, float)
+
     def expert(
         self, episode: Episode, variant: ObjectSpec, start: np.ndarray, rng: np.random.Generator
     ) -> ExpertPlan:
@@ -139,26 +204,28 @@ class PlaceTask(SimTask):
         c = self.container(st["container"])
         centre = np.array([*st["object_xy"], TABLE_Z + variant.half_height])
         jitter = rng.normal(0.0, [0.003, 0.003, 0.002])
+        leap = episode.embodiment is Embodiment.LEAP
         gp = g.grasp_plan(
             variant,
             centre,
             st["object_yaw"],
             episode.embodiment,
             jitter,
-            forward_width=self.forward_width,
-            leap=self.leap_grasp,
+            forward_width=self.leap_forward_width if leap else self.forward_width,
+            leap=self._leap_grasp(variant) if leap else self.leap_grasp,
+            closed=self._leap_closed(episode.embodiment, variant),
+            yaw=self._leap_yaw(episode.embodiment, variant, st["object_yaw"]),
         )
         # carried: the object's bottom `clear` above the rim; released 1-2 cm above it
         bottom = -gp.carry[2] + variant.half_height  # wrist height above the object's bottom
         lifted = gp.wrist.copy()
-        leap = episode.embodiment is Embodiment.LEAP
         clear = rng.uniform(*(self.leap_clear_range if leap else self.clear_range))
         lifted[2] = TABLE_Z + c.rim_height + clear + bottom
         target = np.asarray(st["container_xy"], float) + rng.normal(0.0, 0.005, size=2)
         over = lifted.copy()
         over[:2] = target - gp.carry[:2]
         low = over.copy()
-        low[2] = TABLE_Z + c.rim_height + rng.uniform(0.01, 0.02) + bottom
+        low[2] = TABLE_Z + c.rim_height + rng.uniform(*self.release_range) + bottom
         away = low.copy()
         away[2] += rng.uniform(0.06, 0.09)
         s_wrist, s_hand = start[:6].astype(float), start[6:].astype(float)
@@ -169,8 +236,16 @@ class PlaceTask(SimTask):
             Key(above, gp.pre, weight=rng.uniform(1.3, 1.6), wobble=True),
             Key(gp.wrist, gp.pre, weight=rng.uniform(0.8, 1.0)),
             Key(gp.wrist, gp.closed, weight=rng.uniform(0.7, 0.9)),
-            Key(lifted, gp.closed, weight=rng.uniform(0.9, 1.1)),
-            Key(over, gp.closed, weight=rng.uniform(1.3, 1.6), wobble=True),
+        ]
+        if leap and self.leap_hold is not None:
+            held = gp.wrist.copy()
+            held[2] += self.leap_hold
+            keys.append(Key(held, gp.closed, weight=rng.uniform(0.4, 0.6)))
+            keys.append(Key(held, gp.closed, weight=rng.uniform(0.3, 0.4)))
+        wobble = self.leap_carry_wobble or not leap
+        keys += [
+            Key(lifted, gp.closed, weight=rng.uniform(*self.lift_weight)),
+            Key(over, gp.closed, weight=rng.uniform(*self.carry_weight), wobble=wobble),
             Key(low, gp.closed, weight=rng.uniform(0.4, 0.6)),
             Key(low, gp.pre, weight=rng.uniform(0.5, 0.7)),
             Key(away, gp.pre, weight=rng.uniform(0.5, 0.7)),

@@ -6,9 +6,13 @@ Success: at the end the object rests on the table (lifted < 1.5 cm, tilted < 25 
 modulo 180 deg, so a bar turned by 90 deg counts as 90 deg).
 Expert: grasp as in pick (the level cage grasp), lift 2.5-3.5 cm, turn the wrist 65-85 deg
 about the vertical through the object's grip point in the hand, put it down, open, back off
-upwards. LEAP, objects squeezed across more than `RotateTask.leap_wide` (5.5 cm): an L or T
-is grasped by its narrowest arm (`narrow_part`) and turned about the object's origin; other
-wide objects are lifted only 1-1.5 cm (the cage does not hold them off the table).
+upwards. LEAP, objects squeezed across more than `RotateTask.leap_wide` (5.5 cm), see
+`LeapWide`: an L or T is grasped by its narrowest arm (`narrow_part`) and turned about the
+object's origin; it and other low wide objects are held with the palm on their top and the
+fingers curled down their far side (`CURLED`) and barely lifted (the cage does not hold them off
+the table); a tall wide one (a big mug) with the cage, the palm pressed onto its top, turned
+80-100 deg (it slips round in the hand). LEAP test split, N=30, seeds 0 / 1: 20/30 -> 29/30,
+29/30 (L, wide block and big mug fixed; see the class attributes for the figures).
 """
 
 from __future__ import annotations
@@ -52,6 +56,33 @@ def tilt(quat: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, zz)))
 
 
+# LEAP closed hand for wide objects (rad, API order): MCP flexed less than the cage's and PIP /
+# DIP more, so the fingers hook down the object's far side instead of pressing on its top edge
+CURLED = (0.0, 1.2, 1.6, 1.6) * 3 + (2.0, 0.0, 0.8, 0.8)
+
+
+@dataclasses.dataclass(frozen=True)
+class LeapWide:
+    """The LEAP expert's plan for an object squeezed across more than `RotateTask.leap_wide`:
+    the cage offsets, the closed hand (16,) rad (None: `grasp.LEAP_CAGE`), the lift (m) and turn
+    (deg) ranges, and where the object's centre sits ahead of the wrist in the closed hand (m,
+    the turn's pivot; None: `LeapGrasp.grip_ahead`)."""
+
+    grasp: g.LeapGrasp = g.LEAP_GRASP
+    closed: tuple[float, ...] | None = None
+    lift_range: tuple[float, float] = (0.01, 0.015)
+    turn_range: tuple[float, float] = (65.0, 85.0)
+    pivot_ahead: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.closed is not None and len(self.closed) != 16:
+            raise ValueError(f"LeapWide.closed: 16 LEAP joint angles, got {len(self.closed)}")
+        for name in ("lift_range", "turn_range"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi:
+                raise ValueError(f"LeapWide.{name}: need 0 <= low <= high, got {(lo, hi)}")
+
+
 class RotateTask(PickTask):
     task: ClassVar[Task] = Task.ROTATE
     duration: ClassVar[float] = 10.0
@@ -64,14 +95,39 @@ class RotateTask(PickTask):
     # objects barely lifted: test 11/30 -> 18/30 but train 28/30 -> 16/30, where the narrower
     # objects, held, then drag on the table and slip.)
     leap_wide: ClassVar[float] = 0.055  # m
-    leap_wide_lift_range: ClassVar[tuple[float, float]] = (0.01, 0.015)  # m
     leap_part_grasp: ClassVar[bool] = True  # LEAP, wide multi-part objects: grasp a narrow arm
+    leap_part_min_length: ClassVar[float] = 0.055  # m, the shortest arm `narrow_part` takes
+    # LEAP, wide objects grasped whole (see `LeapWide`), lower than `grasp.TALL`: the palm on
+    # the top and the fingers curled at PIP / DIP, so they hook down its far side (a 6 x 9 cm
+    # block: 8/12 at N=60 -> 24/24, 23/24 at N=120, seeds 0, 1; with the cage's fingers pressing
+    # on its top edge it drags on the table and slides sideways in the hand during the turn;
+    # a pivot 1-1.5 cm nearer the wrist, a slower turn, other `back` offsets: no clear gain)
+    leap_wide_flat: ClassVar[LeapWide] = LeapWide(grasp=g.LeapGrasp(above_top=0.0), closed=CURLED)
+    # an L or T grasped by its narrow arm (`narrow_part`), turned about the object's origin: as
+    # the flat ones, not lifted (0-5 mm; N=120: L 13/24 -> 24/24, 23/24 on seeds 0, 1; T (train,
+    # N=160) 17/20, 13/20 -> 20/20, 18/20; lifted 2.5-3.5 cm in the cage it was pulled round its
+    # held arm; grasping the L's bar instead: 1/24)
+    leap_wide_part: ClassVar[LeapWide] = LeapWide(
+        grasp=g.LeapGrasp(above_top=0.0), closed=CURLED, lift_range=(0.0, 0.005)
+    )
+    # taller (a big mug): the cage, the palm pressed 5 mm onto the top (a cylinder slips round in
+    # the hand: turned 80-100 deg to turn it >= 40 deg; with the palm 2 cm above it its top
+    # wedges between the fingers and it is carried off, or flung, on the release; N=120: 7/24 ->
+    # 22/24, 23/24 on seeds 0, 1; the pitched tall grasp: 4/24)
+    leap_wide_tall: ClassVar[LeapWide] = LeapWide(
+        grasp=g.LeapGrasp(above_top=-0.005), turn_range=(80.0, 100.0)
+    )
     turn_range: ClassVar[tuple[float, float]] = (65.0, 85.0)  # deg
     turn_weight: ClassVar[tuple[float, float]] = (1.8, 2.2)
     turn_sign: ClassVar[float] = -1.0  # 0: towards the centre line; +-1: always that way
     # the level cage grasp for every object: the turn is a pure yaw of the wrist about the
     # object's vertical (the tall objects' pitched grasp is for pick only)
     leap_grasp: ClassVar[g.LeapGrasp] = g.LEAP_GRASP
+
+    def wide_plan(self, obj: ObjectSpec) -> LeapWide:
+        """The LEAP plan for `obj` when it is too wide for the cage and grasped whole."""
+        tall = obj.high[2] - obj.low[2] >= g.TALL
+        return self.leap_wide_tall if tall else self.leap_wide_flat
 
     def metrics(self, model: mujoco.MjModel, data: mujoco.MjData, state: dict[str, Any]):
         obj = self.variant(state["variant"])
@@ -101,29 +157,41 @@ class RotateTask(PickTask):
         _, width = g.grasp_yaw(variant, st["object_yaw"])
         leap = episode.embodiment is Embodiment.LEAP
         wide = leap and width > self.leap_wide
-        part = narrow_part(variant, self.leap_wide) if wide and self.leap_part_grasp else None
+        part = None
+        if wide and self.leap_part_grasp:
+            part = narrow_part(variant, self.leap_wide, self.leap_part_min_length)
+        wp = None
+        if part is not None:
+            wp = self.leap_wide_part
+        elif wide:
+            wp = self.wide_plan(variant)
+        lg = wp.grasp if wp is not None else self.leap_grasp
+        closed = None if wp is None or wp.closed is None else np.asarray(wp.closed)
         if part is not None:
             # an L or T too wide for the cage: grasp its narrow arm, turn about the origin
             sub, centre = part_object(variant, part, c, st["object_yaw"])
             gp = g.grasp_plan(
-                sub, centre, st["object_yaw"], episode.embodiment, jitter, leap=self.leap_grasp
+                sub, centre, st["object_yaw"], episode.embodiment, jitter, leap=lg, closed=closed
             )
-            pivot, wide = c, False
+            pivot = c
         else:
             gp = g.grasp_plan(
-                variant, c, st["object_yaw"], episode.embodiment, jitter, leap=self.leap_grasp
+                variant, c, st["object_yaw"], episode.embodiment, jitter, leap=lg, closed=closed
             )
             pivot = gp.grip
+            if wp is not None and wp.pivot_ahead is not None:
+                d = wp.pivot_ahead - lg.grip_ahead
+                pivot = gp.grip + d * np.array([math.cos(gp.yaw), math.sin(gp.yaw), 0.0])
         # turn towards the centre line: the hand's yaw heads back towards 0
         sign = -np.sign(gp.yaw) if abs(gp.yaw) > 0.1 else rng.choice([-1.0, 1.0])
         if self.turn_sign:
             sign = self.turn_sign
-        turn = sign * math.radians(rng.uniform(*self.turn_range))
+        turn = sign * math.radians(rng.uniform(*(wp.turn_range if wp else self.turn_range)))
         s_wrist, s_hand = start[:6].astype(float), start[6:].astype(float)
         above = gp.wrist.copy()
         above[2] += rng.uniform(0.07, 0.1)
         lifted = gp.wrist.copy()
-        lifted[2] += rng.uniform(*(self.leap_wide_lift_range if wide else self.lift_range))
+        lifted[2] += rng.uniform(*(wp.lift_range if wp else self.lift_range))
         turned = turn_about(lifted, pivot, turn)
         down = turn_about(gp.wrist, pivot, turn)
         down[2] += 0.005
