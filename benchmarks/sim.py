@@ -2,7 +2,7 @@
 
 Prints one JSON line:
 - physics_steps_per_s: mj_step rate of the pick scene (xArm6 + LEAP Hand / gripper, one
-  object, the arm holding its pose) and of the cover scene (the 6 x 6 flex cloth, 4 ms steps);
+  object, the arm holding its pose) and of the cover scene (the 6 x 6 flex cloth, 5 ms steps);
 - renders_per_s_128: 128 x 128 renders of the policy camera;
 - episodes_per_min_per_core: evaluated episodes (reset + IK + a 200-step trajectory executed over
   the task's duration + success) per minute of worker CPU time, per task, LEAP Hand, the

@@ -3,7 +3,8 @@
 World: a plate (a mocap container, see `containers`) and a cloth: a MuJoCo flex, a `n x n` grid
 (3 slide dofs per vertex) joined by triangles, with edge-length equality constraints
 (inextensible, free to bend, like a dish towel) and contacts with everything but itself. Cloth
-tasks step at 4 ms (the flex is the slowest part of the simulation).
+tasks step at 5 ms (the flex is the slowest part of the simulation; 5 ms is the longest step its
+10 ms contact time constant allows, and makes an episode 1.2x faster than 4 ms).
 
 Simplification (documented): the cloth carries a small rigid grip tab (a clip, `TAB`: 6 cm
 tall) in the middle of one edge; the two middle vertices of that edge are pinned to it,
@@ -52,7 +53,7 @@ from videodex.sim.tasks.drawer import LEAP_HOOK, LEAP_HOOK_PRE, PIP_AHEAD
 PLATE = "plate"
 CLOTH = "cloth"
 PREFIX = "c_"  # names of the attached cloth (flex `c_cloth`, vertex bodies `c_cloth_<k>`)
-TIMESTEP = 0.004  # s
+TIMESTEP = 0.005  # s
 COVERED = 0.6
 UNCOVERED = 0.2
 N_RINGS = 4
