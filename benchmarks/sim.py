@@ -7,7 +7,8 @@ Prints one JSON line:
 - episodes_per_min_per_core: evaluated episodes (reset + IK + a 200-step trajectory executed over
   the task's duration + success) per minute of worker CPU time, per task, LEAP Hand, the
   scripted expert as the predictor; target >= 20 for every task;
-- scaling: evaluated pick episodes per minute of wall time with 1 .. N worker processes.
+- scaling: evaluated pick episodes per minute of wall time with 1 .. N worker processes
+  (`SCALING_EPISODES_PER_WORKER` episodes per worker, worker start-up included).
 Rates per second of CPU time (`*_cpu*`) count only this benchmark's own CPU time, so they stay
 meaningful on a machine shared with other jobs; the wall-time ones do not.
 
@@ -34,6 +35,7 @@ from videodex.sim.evaluate import ExpertPredictor, evaluate
 from videodex.sim.tasks import make_episode, make_episodes, registered
 
 TARGET_EPISODES_PER_MIN_PER_CORE = 20.0
+SCALING_EPISODES_PER_WORKER = 24
 
 
 def physics_rate(task: Task, emb: Embodiment, seconds: float = 2.0) -> tuple[float, float]:
@@ -86,7 +88,9 @@ def main() -> None:
     per_task = {t.value: eval_rate(t, args.episodes, 1) for t in registered()}
     scaling = {}
     for w in args.workers:
-        r = eval_rate(Task.PICK, max(args.episodes, 2 * w), w)
+        # enough episodes that starting the worker processes (imports: ~3 s each) does not
+        # hide the scaling: with 16 episodes, 2 workers measured slower than 1
+        r = eval_rate(Task.PICK, max(args.episodes, SCALING_EPISODES_PER_WORKER * w), w)
         scaling[str(w)] = round(r["wall"], 1)
     per_core = {k: round(v["per_core"], 1) for k, v in per_task.items()}
     per_cpu = {k: round(v["per_cpu"], 1) for k, v in per_task.items()}

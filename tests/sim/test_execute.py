@@ -93,3 +93,14 @@ def test_a_reach_trajectory_is_tracked() -> None:
     assert np.linalg.norm(env.data.site("wrist").xpos - pos) < 0.005
     gap = env.data.qpos[[env.model.joint(j).qposadr[0] for j in env.names.hand_joints]]
     assert np.all(gap < 0.005)
+
+
+def test_a_simulating_process_keeps_blas_to_one_thread() -> None:
+    # spare OpenBLAS threads spin beside the physics (2x the CPU time on 2 cores)
+    from threadpoolctl import threadpool_info
+
+    ep = make_episode(Task.PUSH, Split.TRAIN, Embodiment.GRIPPER, 0, seed=0)
+    SimEnv(Task.PUSH, ep.variant, Embodiment.GRIPPER)
+    blas = [p for p in threadpool_info() if p["user_api"] == "blas"]
+    assert blas, "numpy should bring a BLAS"
+    assert all(p["num_threads"] == 1 for p in blas), blas

@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 import mujoco
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from videodex.data.trajectory import Embodiment, Task
 from videodex.sim import execute
@@ -28,6 +29,18 @@ from videodex.sim.tasks import get_task
 from videodex.sim.tasks.base import Episode, SimError
 
 RESET_SETTLE = 0.3  # s of physics after a reset, so objects (and cloth) come to rest
+
+
+@functools.cache
+def one_blas_thread() -> None:
+    """Keep this process's BLAS (numpy's OpenBLAS) to one thread, once per process.
+
+    A simulating process's linear algebra is small (6 x 6 IK); with the default thread count the
+    spare OpenBLAS threads spin beside the physics: on 2 cores the pick scene stepped at the same
+    rate but burned twice the CPU time, and 2 evaluation workers ran slower than 1. torch's own
+    thread pool is not touched.
+    """
+    threadpool_limits(1, user_api="blas")
 
 
 @functools.lru_cache(maxsize=64)
@@ -59,6 +72,7 @@ class SimEnv:
     """A task world with one object variant for one embodiment (not thread-safe)."""
 
     def __init__(self, task: Task | str, variant: str, embodiment: Embodiment | str) -> None:
+        one_blas_thread()
         self.task = Task(task)
         self.embodiment = Embodiment(embodiment)
         self.impl = get_task(self.task)
