@@ -50,9 +50,10 @@ class TrajectoryDataset(Dataset):
             "index": torch.tensor(i, dtype=torch.int64),
         }
         if self.load_images:
-            out["image"] = torch.from_numpy(np.ascontiguousarray(raw["image"])).permute(2, 0, 1)
+            # a copy: the shards are memory-mapped read-only, and torch may not alias those
+            out["image"] = torch.from_numpy(np.array(raw["image"])).permute(2, 0, 1)
         if self.features is not None:
-            out["feature"] = torch.from_numpy(np.asarray(self.features[i], dtype=np.float32))
+            out["feature"] = torch.from_numpy(np.array(self.features[i], dtype=np.float32))
         return out
 
     def tensors(self) -> dict[str, torch.Tensor]:
