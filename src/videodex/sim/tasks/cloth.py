@@ -264,6 +264,7 @@ class ClothTask(SimTask):
     grasp_turn: ClassVar[float] = 0.0  # rad, hand yaw relative to fingers-against-the-pull
     leap_grasp: ClassVar[g.LeapGrasp | None] = None  # LEAP tab grasp (None: `leap_grasp_for`)
     lift_range: ClassVar[tuple[float, float]] = (0.03, 0.05)  # m, tab lift (grasp, not hook)
+    leap_lift_range: ClassVar[tuple[float, float]] = (0.03, 0.05)  # m, the same, LEAP hand
 
     def tab_for(self, embodiment: Embodiment) -> TabSpec:
         """The grip tab used with `embodiment` (default: `TAB` for both)."""
@@ -386,7 +387,8 @@ class ClothTask(SimTask):
                 leap=self.leap_grasp,
             )
             grasp_w, pre, closed = gp.wrist, gp.pre, gp.closed
-            lift = rng.uniform(*self.lift_range)
+            leap = episode.embodiment is Embodiment.LEAP
+            lift = rng.uniform(*(self.leap_lift_range if leap else self.lift_range))
         above = grasp_w.copy()
         above[2] += rng.uniform(0.07, 0.1)
         lifted = grasp_w.copy()
@@ -423,6 +425,14 @@ class CoverTask(ClothTask):
     overshoot: ClassVar[tuple[float, float]] = (0.05, 0.08)
     leap_hook: ClassVar[bool] = False  # the tab climbs the plate's edge: grasp and lift it
     carry_weight: ClassVar[tuple[float, float]] = (2.4, 2.8)  # a slower pull: the cage holds
+    # LEAP: lift the tab 1.5-2.5 cm, not 3-5. The cage holds the 4 cm tab by the fingertips
+    # only (the thumb closes ~8 cm behind it); lifted higher it turns over in the hand and the
+    # cloth folds. N=30, seeds 0 / 1, train + test: 3-5 cm 44/60, 42/60; 1.5-2.5 cm 51/60,
+    # 45/60; 0.5-1.5 cm 45/60 (seed 0). The rest tried, none better (N=30, seed 0, train / test,
+    # baseline 25 / 19): the wrist 0-1.2 cm lower, `back` 0.10-0.155, a tab 6-9 cm long, a
+    # stiffer or grippier tab, overshoot 0-3 cm, the hook (5 / 5: it flips on the rim), the hand
+    # turned 90 or 180 deg, fingers curled at PIP / DIP, a sloped plate edge.
+    leap_lift_range: ClassVar[tuple[float, float]] = (0.015, 0.025)
 
     def tab_for(self, embodiment: Embodiment) -> TabSpec:
         return LEAP_COVER_TAB if Embodiment(embodiment) is Embodiment.LEAP else TAB
