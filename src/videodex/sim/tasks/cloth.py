@@ -13,8 +13,7 @@ instead, a 4 cm tab holding the cloth at its mid-height: the LEAP cage squeezes 
 above the pinned row and the dragged cloth levers it over in the hand (LEAP cover train
 20-22/30 with every cage offset, closing order and lift tried; 26/30 with the low tab), while
 the gripper squeezes the low tab where the cloth is pinned (5/15), so the tab depends on the
-embodiment (`ClothTask.tab_for`, which `build` and `reset` are given). A flex
-this coarse
+embodiment (`ClothTask.tab_for`, which `build` and `reset` are given). A flex this coarse
 cannot be pinched between fingers, and pressing a hand on it and dragging does not carry it
 reliably (the soft contacts let the hand slip over a 6 x 6 grid), so the robot pulls the cloth
 by the tab, as a person pulls a towel by its corner.
@@ -28,8 +27,9 @@ uncover: the cloth starts draped over the plate (centre within 2 cm of the plate
 the side it will be pulled to; success = coverage <= `UNCOVERED`.
 Plate x in [0.50, 0.56] m, y in [-0.05, 0.05] m (test: 1 cm wider); the cloth turned +-10 deg.
 Expert: uncover with the LEAP: hook the curled fingers behind the tab (as on a drawer handle) and
-drag it off the plate; otherwise grasp the tab (the pick grasp), lift it 3-5 cm and carry it
-across (or off) the plate; then let go, back off.
+drag it off the plate; otherwise grasp the tab (the pick grasp), lift it 3-5 cm (cover with the
+LEAP: 1.5-2.5 cm, `CoverTask.leap_lift_range`) and carry it across (or off) the plate; then let
+go, back off.
 """
 
 from __future__ import annotations
@@ -77,10 +77,7 @@ class TabSpec:
 
 
 TAB = TabSpec(TAB_HALF, PIN_HEIGHT)
-# cover with the LEAP hand: a 4 cm tab holding the cloth at its mid-height. The palm-down cage
-# squeezes the 6 cm tab above the pinned row, and the dragged cloth levers it over in the hand
-# (LEAP cover train 20-22/30 with every cage offset tried); the gripper squeezes this low tab
-# where the cloth is pinned (gripper cover 5/15), so it keeps `TAB`.
+# cover with the LEAP hand: a 4 cm tab holding the cloth at its mid-height (why: module docstring)
 LEAP_COVER_TAB = TabSpec((0.02, 0.025, 0.02), 0.02)
 
 

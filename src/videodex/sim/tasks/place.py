@@ -88,9 +88,6 @@ class PlaceTask(SimTask):
     release_range: ClassVar[tuple[float, float]] = (0.01, 0.02)  # m, the bottom over the rim
     lift_weight: ClassVar[tuple[float, float]] = (0.9, 1.1)  # relative durations: lift, carry
     carry_weight: ClassVar[tuple[float, float]] = (1.3, 1.6)
-    # LEAP: lift the closed hand this far (m), pause, then lift on and carry (None: no pause)
-    leap_hold: ClassVar[float | None] = None
-    leap_carry_wobble: ClassVar[bool] = True
     # LEAP: the hand kept straight ahead up to a wider squeeze (7.5 cm: a mug across its handle;
     # turned a quarter the hand's yaw reaches 50-90 deg), and tall multi-part objects (a mug)
     # held in the level cage, not the pitched one (mug, N=240: 30/40 -> 36/40)
@@ -105,8 +102,6 @@ class PlaceTask(SimTask):
     leap_square_grasp: ClassVar[g.LeapGrasp | None] = g.LeapGrasp(back=0.13, above_top=0.03)
     # LEAP, square boxes: a hand yaw below this (rad) is turned a quarter turn up (None: never)
     leap_square_min_yaw: ClassVar[float | None] = math.radians(-12.0)
-    # LEAP: the closed hand (16,) rad (None: `grasp.LEAP_CAGE`)
-    leap_closed: ClassVar[tuple[float, ...] | None] = None
 
     def _split_of(self, variant: ObjectSpec) -> Split:
         return Split.TRAIN if variant in self.train_variants else Split.TEST
@@ -191,12 +186,6 @@ class PlaceTask(SimTask):
         yaw, _ = g.grasp_yaw(obj, obj_yaw, self.leap_forward_width)
         return yaw + math.pi / 2 if yaw < self.leap_square_min_yaw else yaw
 
-    def _leap_closed(self, embodiment: Embodiment, obj: ObjectSpec) -> np.ndarray | None:
-        """The closed hand for `obj` (None: the grasp's default)."""
-        if embodiment is not Embodiment.LEAP or self.leap_closed is None:
-            return None
-        return np.asarray(self.leap_closed, float)
-
     def expert(
         self, episode: Episode, variant: ObjectSpec, start: np.ndarray, rng: np.random.Generator
     ) -> ExpertPlan:
@@ -213,7 +202,6 @@ class PlaceTask(SimTask):
             jitter,
             forward_width=self.leap_forward_width if leap else self.forward_width,
             leap=self._leap_grasp(variant) if leap else self.leap_grasp,
-            closed=self._leap_closed(episode.embodiment, variant),
             yaw=self._leap_yaw(episode.embodiment, variant, st["object_yaw"]),
         )
         # carried: the object's bottom `clear` above the rim; released 1-2 cm above it
@@ -236,16 +224,8 @@ class PlaceTask(SimTask):
             Key(above, gp.pre, weight=rng.uniform(1.3, 1.6), wobble=True),
             Key(gp.wrist, gp.pre, weight=rng.uniform(0.8, 1.0)),
             Key(gp.wrist, gp.closed, weight=rng.uniform(0.7, 0.9)),
-        ]
-        if leap and self.leap_hold is not None:
-            held = gp.wrist.copy()
-            held[2] += self.leap_hold
-            keys.append(Key(held, gp.closed, weight=rng.uniform(0.4, 0.6)))
-            keys.append(Key(held, gp.closed, weight=rng.uniform(0.3, 0.4)))
-        wobble = self.leap_carry_wobble or not leap
-        keys += [
             Key(lifted, gp.closed, weight=rng.uniform(*self.lift_weight)),
-            Key(over, gp.closed, weight=rng.uniform(*self.carry_weight), wobble=wobble),
+            Key(over, gp.closed, weight=rng.uniform(*self.carry_weight), wobble=True),
             Key(low, gp.closed, weight=rng.uniform(0.4, 0.6)),
             Key(low, gp.pre, weight=rng.uniform(0.5, 0.7)),
             Key(away, gp.pre, weight=rng.uniform(0.5, 0.7)),

@@ -64,15 +64,13 @@ CURLED = (0.0, 1.2, 1.6, 1.6) * 3 + (2.0, 0.0, 0.8, 0.8)
 @dataclasses.dataclass(frozen=True)
 class LeapWide:
     """The LEAP expert's plan for an object squeezed across more than `RotateTask.leap_wide`:
-    the cage offsets, the closed hand (16,) rad (None: `grasp.LEAP_CAGE`), the lift (m) and turn
-    (deg) ranges, and where the object's centre sits ahead of the wrist in the closed hand (m,
-    the turn's pivot; None: `LeapGrasp.grip_ahead`)."""
+    the cage offsets, the closed hand (16,) rad (None: `grasp.LEAP_CAGE`), and the lift (m) and
+    turn (deg) ranges."""
 
     grasp: g.LeapGrasp = g.LEAP_GRASP
     closed: tuple[float, ...] | None = None
     lift_range: tuple[float, float] = (0.01, 0.015)
     turn_range: tuple[float, float] = (65.0, 85.0)
-    pivot_ahead: float | None = None
 
     def __post_init__(self) -> None:
         if self.closed is not None and len(self.closed) != 16:
@@ -167,21 +165,14 @@ class RotateTask(PickTask):
             wp = self.wide_plan(variant)
         lg = wp.grasp if wp is not None else self.leap_grasp
         closed = None if wp is None or wp.closed is None else np.asarray(wp.closed)
-        if part is not None:
-            # an L or T too wide for the cage: grasp its narrow arm, turn about the origin
-            sub, centre = part_object(variant, part, c, st["object_yaw"])
-            gp = g.grasp_plan(
-                sub, centre, st["object_yaw"], episode.embodiment, jitter, leap=lg, closed=closed
-            )
-            pivot = c
-        else:
-            gp = g.grasp_plan(
-                variant, c, st["object_yaw"], episode.embodiment, jitter, leap=lg, closed=closed
-            )
-            pivot = gp.grip
-            if wp is not None and wp.pivot_ahead is not None:
-                d = wp.pivot_ahead - lg.grip_ahead
-                pivot = gp.grip + d * np.array([math.cos(gp.yaw), math.sin(gp.yaw), 0.0])
+        # an L or T too wide for the cage: grasp its narrow arm, turn about the object's origin
+        held, centre = (
+            (variant, c) if part is None else part_object(variant, part, c, st["object_yaw"])
+        )
+        gp = g.grasp_plan(
+            held, centre, st["object_yaw"], episode.embodiment, jitter, leap=lg, closed=closed
+        )
+        pivot = gp.grip if part is None else c
         # turn towards the centre line: the hand's yaw heads back towards 0
         sign = -np.sign(gp.yaw) if abs(gp.yaw) > 0.1 else rng.choice([-1.0, 1.0])
         if self.turn_sign:
