@@ -32,6 +32,9 @@ def test_collect_smoke_and_bad_task(tmp_path) -> None:
     assert len(TrajectoryStore(out)) == 2
     res = runner.invoke(sim_app, ["collect", "--task", "juggle", "--out", str(out)])
     assert res.exit_code == 2 and "juggle" in res.output
+    assert "collect juggle" not in res.output  # named before any progress bar is drawn
+    res = runner.invoke(sim_app, ["collect", "--task", "push", "--out", str(out), "--objects", "x"])
+    assert res.exit_code == 2 and "--objects" in res.output and "'x'" in res.output
 
 
 def test_show_writes_strip_video_and_first_image(tmp_path) -> None:

@@ -72,14 +72,18 @@ def test_tab_spec_rejects_a_pin_off_the_tab() -> None:
         cloth.TabSpec((0.0, 0.025, 0.02), 0.01)
 
 
-def test_only_leap_cover_uses_the_low_tab() -> None:
+def test_only_leap_cover_uses_the_bar() -> None:
     cover, uncover = cloth.CoverTask(), cloth.UncoverTask()
-    assert cover.tab_for(Embodiment.LEAP) is cloth.LEAP_COVER_TAB
-    assert cover.tab_for(Embodiment.GRIPPER) is cloth.TAB
-    assert uncover.tab_for(Embodiment.LEAP) is cloth.TAB
-    low = cloth.LEAP_COVER_TAB
-    assert low.half[2] < cloth.TAB.half[2]
-    np.testing.assert_allclose(low.pin_height, low.half[2])  # the cloth at mid-height
+    assert cover.tab_for(Embodiment.LEAP) is cloth.LEAP_COVER_BAR
+    for task, emb in ((cover, Embodiment.GRIPPER), (uncover, Embodiment.LEAP)):
+        assert task.tab_for(emb) is cloth.TAB
+        assert not task.tab_for(emb).whole_edge
+    bar = cloth.LEAP_COVER_BAR
+    assert bar.whole_edge
+    # the bar spans the widest cloth's pinned edge
+    widest = max(cloth.CLOTH_TRAIN + cloth.CLOTH_TEST, key=lambda c: c.size)
+    assert 2 * bar.half[1] >= widest.size - 2 * cloth.VERTEX_RADIUS
+    np.testing.assert_allclose(bar.pin_height, bar.half[2])  # the cloth at mid-height
 
 
 @pytest.mark.parametrize("embodiment", [Embodiment.LEAP, Embodiment.GRIPPER])
@@ -104,3 +108,8 @@ def test_cover_world_builds_and_rests_the_embodiments_tab(embodiment: Embodiment
     ]
     pinned_z = np.min(np.abs(verts[:, 2] - (TABLE_Z + tab.pin_height + 0.001)))
     assert pinned_z < 1e-6
+    # the whole first row is pinned to the bar, the middle two vertices to the clip
+    v = cloth.CoverTask().variant(ep.variant)
+    n_pinned = v.n if tab.whole_edge else 2
+    assert len(cloth.cloth_rest(model)) == v.n * v.n - n_pinned
+    assert len(verts) == v.n * v.n

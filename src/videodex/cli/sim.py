@@ -38,12 +38,26 @@ def collect(
     """Scripted expert demos (robot Trajectories + first images) into a dataset."""
     from tqdm import tqdm
 
+    from videodex.data.trajectory import Embodiment
     from videodex.sim.collect import collect as run_collect
     from videodex.sim.execute import ExecConfig
+    from videodex.sim.objects import Split
+    from videodex.sim.tasks import get_task
     from videodex.sim.tasks.base import SimError
 
     if smoke:
         n = min(n, 2)
+    # check the names before the progress bar is drawn
+    try:
+        get_task(task)
+    except SimError as e:
+        _fail(str(e))
+    for value, enum, flag in (
+        (objects, Split, "--objects"),
+        (embodiment, Embodiment, "--embodiment"),
+    ):
+        if value not in {m.value for m in enum}:
+            _fail(f"{flag}: unknown value {value!r}; one of {[m.value for m in enum]}")
     bar = tqdm(total=n, desc=f"collect {task}", unit="demo")
 
     def progress(kept: int, total: int) -> None:

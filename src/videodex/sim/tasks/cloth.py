@@ -8,15 +8,19 @@ tasks step at 5 ms (the flex is the slowest part of the simulation; 5 ms is the 
 
 Simplification (documented): the cloth carries a small rigid grip tab (a clip, `TAB`: 6 cm
 tall) in the middle of one edge; the two middle vertices of that edge are pinned to it,
-`PIN_HEIGHT` above the tab's bottom face. Cover with the LEAP hand uses `LEAP_COVER_TAB`
-instead, a 4 cm tab holding the cloth at its mid-height: the LEAP cage squeezes the 6 cm tab
-above the pinned row and the dragged cloth levers it over in the hand (LEAP cover train
-20-22/30 with every cage offset, closing order and lift tried; 26/30 with the low tab), while
-the gripper squeezes the low tab where the cloth is pinned (5/15), so the tab depends on the
-embodiment (`ClothTask.tab_for`, which `build` and `reset` are given). A flex this coarse
-cannot be pinched between fingers, and pressing a hand on it and dragging does not carry it
-reliably (the soft contacts let the hand slip over a 6 x 6 grid), so the robot pulls the cloth
-by the tab, as a person pulls a towel by its corner.
+`PIN_HEIGHT` above the tab's bottom face. Cover with the LEAP hand uses `LEAP_COVER_BAR`
+instead: a bar (a hem, or a towel's dowel) 26 cm long, 3 cm wide and 3.6 cm tall along the
+whole edge, every vertex of the edge pinned to it at its mid-height. The LEAP cage closes on
+an object by its fingertips: a clip only 4-6 cm wide turns over in it as the cloth drags it
+across the plate's rim, and the cloth, held at one point, folds (LEAP cover with a 4 cm clip:
+51/60 and 45/60 on seeds 0 / 1, train + test, with every cage offset, lift, closing order,
+tab size, friction and solver tried; the bar: 57/60, 57/60). The gripper squeezes the clip
+where the cloth is pinned (100 %) but lets the bar slip (25/60), and the LEAP hook of uncover
+keeps the clip (60/60; the bar 58/60), so the tab depends on the task and the embodiment
+(`ClothTask.tab_for`, which `build` and `reset` are given). A flex this coarse cannot be
+pinched between fingers, and pressing a hand on it and dragging does not carry it reliably
+(the soft contacts let the hand slip over a 6 x 6 grid), so the robot pulls the cloth by the
+tab, as a person pulls a towel by its corner or its hem.
 
 Coverage: the fraction of points on the plate disc (`N_RINGS` rings) that lie under the cloth's
 triangles projected on the table.
@@ -27,9 +31,9 @@ uncover: the cloth starts draped over the plate (centre within 2 cm of the plate
 the side it will be pulled to; success = coverage <= `UNCOVERED`.
 Plate x in [0.50, 0.56] m, y in [-0.05, 0.05] m (test: 1 cm wider); the cloth turned +-10 deg.
 Expert: uncover with the LEAP: hook the curled fingers behind the tab (as on a drawer handle) and
-drag it off the plate; otherwise grasp the tab (the pick grasp), lift it 3-5 cm (cover with the
-LEAP: 1.5-2.5 cm, `CoverTask.leap_lift_range`) and carry it across (or off) the plate; then let
-go, back off.
+drag it off the plate; otherwise grasp the tab (the pick grasp; cover with the LEAP: the bar,
+across the fingers), lift it 3-5 cm (cover with the LEAP: 1.5-2.5 cm, `CoverTask.leap_lift_range`)
+and carry it across (or off) the plate; then let go, back off.
 """
 
 from __future__ import annotations
@@ -66,10 +70,13 @@ PIN_HEIGHT = VERTEX_RADIUS  # m, the pinned cloth row's height above the tab's b
 
 @dataclasses.dataclass(frozen=True)
 class TabSpec:
-    """The grip tab: box half-sizes (m) and the pinned cloth row's height above its bottom (m)."""
+    """The grip tab: box half-sizes (m), the pinned cloth row's height above its bottom (m), and
+    which vertices of the cloth's first row are pinned to it: the middle one or two, or all
+    (`whole_edge`: a bar along the edge)."""
 
     half: tuple[float, float, float]
     pin_height: float
+    whole_edge: bool = False
 
     def __post_init__(self) -> None:
         if min(self.half) <= 0 or not 0 < self.pin_height <= 2 * self.half[2]:
@@ -77,8 +84,9 @@ class TabSpec:
 
 
 TAB = TabSpec(TAB_HALF, PIN_HEIGHT)
-# cover with the LEAP hand: a 4 cm tab holding the cloth at its mid-height (why: module docstring)
-LEAP_COVER_TAB = TabSpec((0.02, 0.025, 0.02), 0.02)
+# cover with the LEAP hand: a bar along the whole edge, holding it at mid-height (why: module
+# docstring)
+LEAP_COVER_BAR = TabSpec((0.015, 0.13, 0.018), 0.018, whole_edge=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,9 +200,12 @@ def tab_offset(c: ClothSpec, tab: TabSpec = TAB) -> float:
 
 def _cloth_xml(c: ClothSpec, tab: TabSpec = TAB) -> str:
     """The tab body (free) holding the flexcomp; the middle vertices of the cloth's first row
-    (vertex index = row * n + column) are pinned to the tab's +x face."""
+    (vertex index = row * n + column), or the whole row, are pinned to the tab's +x face."""
     mid = c.n // 2
-    pins = f"{mid - 1} {mid}" if c.n % 2 == 0 else f"{mid}"
+    if tab.whole_edge:
+        pins = " ".join(str(k) for k in range(c.n))
+    else:
+        pins = f"{mid - 1} {mid}" if c.n % 2 == 0 else f"{mid}"
     dark = " ".join(f"{0.6 * v:.3f}" for v in c.rgba[:3]) + " 1"
     return f"""
 <mujoco>
@@ -422,17 +433,12 @@ class CoverTask(ClothTask):
     overshoot: ClassVar[tuple[float, float]] = (0.05, 0.08)
     leap_hook: ClassVar[bool] = False  # the tab climbs the plate's edge: grasp and lift it
     carry_weight: ClassVar[tuple[float, float]] = (2.4, 2.8)  # a slower pull: the cage holds
-    # LEAP: lift the tab 1.5-2.5 cm, not 3-5. The cage holds the 4 cm tab by the fingertips
-    # only (the thumb closes ~8 cm behind it); lifted higher it turns over in the hand and the
-    # cloth folds. N=30, seeds 0 / 1, train + test: 3-5 cm 44/60, 42/60; 1.5-2.5 cm 51/60,
-    # 45/60; 0.5-1.5 cm 45/60 (seed 0). The rest tried, none better (N=30, seed 0, train / test,
-    # baseline 25 / 19): the wrist 0-1.2 cm lower, `back` 0.10-0.155, a tab 6-9 cm long, a
-    # stiffer or grippier tab, overshoot 0-3 cm, the hook (5 / 5: it flips on the rim), the hand
-    # turned 90 or 180 deg, fingers curled at PIP / DIP, a sloped plate edge.
+    # LEAP: lift the bar 1.5-2.5 cm, not 3-5 (N=30, seeds 0 / 1, train + test: 57/60, 57/60
+    # against 56/60, 53/60); the same held for the clip the LEAP used before the bar.
     leap_lift_range: ClassVar[tuple[float, float]] = (0.015, 0.025)
 
     def tab_for(self, embodiment: Embodiment) -> TabSpec:
-        return LEAP_COVER_TAB if Embodiment(embodiment) is Embodiment.LEAP else TAB
+        return LEAP_COVER_BAR if Embodiment(embodiment) is Embodiment.LEAP else TAB
 
     def success(self, model, data, state) -> bool:
         return self.coverage(model, data, state) >= COVERED
