@@ -113,3 +113,29 @@ def test_cover_world_builds_and_rests_the_embodiments_tab(embodiment: Embodiment
     n_pinned = v.n if tab.whole_edge else 2
     assert len(cloth.cloth_rest(model)) == v.n * v.n - n_pinned
     assert len(verts) == v.n * v.n
+
+
+@pytest.mark.slow
+def test_gripper_rotate_grasps_a_tee_by_its_stem(monkeypatch) -> None:
+    """Train episodes (seed 0) where the gripper, grasping the whole T, let it slip round."""
+    from videodex.sim.env import SimEnv
+    from videodex.sim.objects import Split
+    from videodex.sim.tasks import expert_rng, make_episode
+    from videodex.sim.tasks.rotate import RotateTask
+
+    def turns() -> list[float]:
+        out = []
+        for i in (3, 19, 27):
+            ep = make_episode(Task.ROTATE, Split.TRAIN, Embodiment.GRIPPER, i, 0)
+            assert ep.variant == "yellow_tee"
+            env = SimEnv(Task.ROTATE, ep.variant, Embodiment.GRIPPER)
+            start = env.reset(ep)
+            plan = env.impl.expert(ep, env.variant, np.asarray(start), expert_rng(ep))
+            roll = env.execute(np.concatenate([plan.wrist, plan.hand], axis=1))
+            out.append(roll.metrics["turn_deg"])
+            env.close()
+        return out
+
+    assert min(turns()) >= 40.0
+    monkeypatch.setattr(RotateTask, "gripper_part_min_length", None)
+    assert max(turns()) < 40.0  # the whole T slipped in the jaws

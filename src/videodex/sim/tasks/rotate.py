@@ -12,7 +12,9 @@ object's origin; it and other low wide objects are held with the palm on their t
 fingers curled down their far side (`CURLED`) and barely lifted (the cage does not hold them off
 the table); a tall wide one (a big mug) with the cage, the palm pressed onto its top, turned
 80-100 deg (it slips round in the hand). LEAP test split, N=30, seeds 0 / 1: 20/30 -> 29/30,
-29/30 (L, wide block and big mug fixed; see the class attributes for the figures).
+29/30 (L, wide block and big mug fixed; see the class attributes for the figures). Gripper:
+a multi-part object (a T, an L, a dumbbell) is grasped by its narrowest part
+(`RotateTask.gripper_part_min_length`).
 """
 
 from __future__ import annotations
@@ -115,6 +117,13 @@ class RotateTask(PickTask):
     leap_wide_tall: ClassVar[LeapWide] = LeapWide(
         grasp=g.LeapGrasp(above_top=-0.005), turn_range=(80.0, 100.0)
     )
+    # gripper, multi-part objects: grasp the narrowest part at most `gripper_part_width` across
+    # and at least `gripper_part_min_length` long (a T's stem, a dumbbell's bar, an L's arm;
+    # None: the whole object), turned about the object's origin. Grasped whole, a T's stem met one finger
+    # and the T slipped round in the jaws (turned 17-31 deg): yellow_tee 3/8 -> 8/8; N=60,
+    # seeds 0 / 1: train 55, 56 -> 60, 60; test 60, 60 -> 60, 60.
+    gripper_part_min_length: ClassVar[float | None] = 0.04  # m
+    gripper_part_width: ClassVar[float] = 0.05  # m
     turn_range: ClassVar[tuple[float, float]] = (65.0, 85.0)  # deg
     turn_weight: ClassVar[tuple[float, float]] = (1.8, 2.2)
     turn_sign: ClassVar[float] = -1.0  # 0: towards the centre line; +-1: always that way
@@ -158,6 +167,8 @@ class RotateTask(PickTask):
         part = None
         if wide and self.leap_part_grasp:
             part = narrow_part(variant, self.leap_wide, self.leap_part_min_length)
+        elif not leap and self.gripper_part_min_length is not None:
+            part = narrow_part(variant, self.gripper_part_width, self.gripper_part_min_length)
         wp = None
         if part is not None:
             wp = self.leap_wide_part
