@@ -70,6 +70,8 @@ def test_tab_spec_rejects_a_pin_off_the_tab() -> None:
         cloth.TabSpec((0.02, 0.025, 0.02), 0.05)
     with pytest.raises(ValueError, match="half-sizes"):
         cloth.TabSpec((0.0, 0.025, 0.02), 0.01)
+    with pytest.raises(ValueError, match="round tab"):
+        cloth.TabSpec((0.015, 0.1, 0.02), 0.01, round=True)
 
 
 def test_only_leap_cover_uses_the_bar() -> None:
@@ -79,7 +81,7 @@ def test_only_leap_cover_uses_the_bar() -> None:
         assert task.tab_for(emb) is cloth.TAB
         assert not task.tab_for(emb).whole_edge
     bar = cloth.LEAP_COVER_BAR
-    assert bar.whole_edge
+    assert bar.whole_edge and bar.round
     # the bar spans the widest cloth's pinned edge
     widest = max(cloth.CLOTH_TRAIN + cloth.CLOTH_TEST, key=lambda c: c.size)
     assert 2 * bar.half[1] >= widest.size - 2 * cloth.VERTEX_RADIUS
@@ -96,11 +98,20 @@ def test_cover_world_builds_and_rests_the_embodiments_tab(embodiment: Embodiment
     tab = cloth.CoverTask().tab_for(embodiment)
     body = model.body(cloth.PREFIX + cloth.TAB_NAME).id
     geom = int(np.flatnonzero(model.geom_bodyid == body)[0])
-    np.testing.assert_allclose(model.geom_size[geom], tab.half)
+    if tab.round:  # a capsule along y: radius, half-length of its axis
+        assert model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_CAPSULE
+        np.testing.assert_allclose(
+            model.geom_size[geom][:2], (tab.half[0], tab.half[1] - tab.half[0])
+        )
+    else:
+        np.testing.assert_allclose(model.geom_size[geom], tab.half)
     data = mujoco.MjData(model)
     cloth.CoverTask().reset(model, data, ep.state, embodiment)
     mujoco.mj_forward(model, data)
     np.testing.assert_allclose(data.xpos[body][2], TABLE_Z + tab.half[2] + 0.001, atol=1e-9)
+    if tab.round:  # the capsule's axis (its z) lies along the tab's y axis
+        axis = data.geom_xmat[geom].reshape(3, 3)[:, 2]
+        assert abs(axis @ data.xmat[body].reshape(3, 3)[:, 1]) > 1 - 1e-9
     # the pinned cloth row sits at the tab's pin height
     fid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_FLEX, cloth.PREFIX + cloth.CLOTH)
     verts = data.flexvert_xpos[

@@ -9,14 +9,15 @@ tasks step at 5 ms (the flex is the slowest part of the simulation; 5 ms is the 
 Simplification (documented): the cloth carries a small rigid grip tab (a clip, `TAB`: 6 cm
 tall) in the middle of one edge; the two middle vertices of that edge are pinned to it,
 `PIN_HEIGHT` above the tab's bottom face. Cover with the LEAP hand uses `LEAP_COVER_BAR`
-instead: a bar (a hem, or a towel's dowel) 26 cm long, 3 cm wide and 3.6 cm tall along the
-whole edge, every vertex of the edge pinned to it at its mid-height. The LEAP cage closes on
-an object by its fingertips: a clip only 4-6 cm wide turns over in it as the cloth drags it
-across the plate's rim, and the cloth, held at one point, folds (LEAP cover with a 4 cm clip:
-51/60 and 45/60 on seeds 0 / 1, train + test, with every cage offset, lift, closing order,
-tab size, friction and solver tried; the bar: 57/60, 57/60). The gripper squeezes the clip
-where the cloth is pinned (100 %) but lets the bar slip (25/60), and the LEAP hook of uncover
-keeps the clip (60/60; the bar 58/60), so the tab depends on the task and the embodiment
+instead: a round bar (a towel's dowel, or a rolled hem) 29 cm long and 3 cm thick along the
+whole edge, every vertex of the edge pinned to it at its axis. The LEAP cage closes on an
+object by its fingertips: a clip only 4-6 cm wide turns over in it as the cloth drags it across
+the plate's rim, and the cloth, held at one point, folds. LEAP cover, train + test, seeds 0 / 1:
+with a 4 cm clip 51/60, 45/60 (N=30 per split, with every cage offset, lift, closing order, clip
+size, friction and solver tried); a square bar 3 x 3.6 cm, N=60 per split: 113/120, 114/120;
+the round bar: 117/120, 119/120. The gripper squeezes the clip where the
+cloth is pinned (100 %) but lets a square bar slip (25/60), and the LEAP hook of uncover keeps
+the clip (60/60; a square bar 58/60), so the tab depends on the task and the embodiment
 (`ClothTask.tab_for`, which `build` and `reset` are given). A flex this coarse cannot be
 pinched between fingers, and pressing a hand on it and dragging does not carry it reliably
 (the soft contacts let the hand slip over a 6 x 6 grid), so the robot pulls the cloth by the
@@ -70,23 +71,34 @@ PIN_HEIGHT = VERTEX_RADIUS  # m, the pinned cloth row's height above the tab's b
 
 @dataclasses.dataclass(frozen=True)
 class TabSpec:
-    """The grip tab: box half-sizes (m), the pinned cloth row's height above its bottom (m), and
-    which vertices of the cloth's first row are pinned to it: the middle one or two, or all
-    (`whole_edge`: a bar along the edge)."""
+    """The grip tab: half-sizes (m) of its bounding box, the pinned cloth row's height above its
+    bottom (m), which vertices of the cloth's first row are pinned to it (the middle one or two,
+    or all: `whole_edge`, a bar along the edge) and its shape: a box, or (`round`) a capsule
+    lying along the tab's y axis, of radius half[0] = half[2]."""
 
     half: tuple[float, float, float]
     pin_height: float
     whole_edge: bool = False
+    round: bool = False
 
     def __post_init__(self) -> None:
         if min(self.half) <= 0 or not 0 < self.pin_height <= 2 * self.half[2]:
             raise ValueError(f"TabSpec: half-sizes must be > 0 and the pin on the tab, got {self}")
+        if self.round and (self.half[0] != self.half[2] or self.half[1] <= self.half[0]):
+            raise ValueError(f"TabSpec: a round tab needs half = (r, > r, r), got {self.half}")
+
+    def geom_xml(self) -> str:
+        """The MuJoCo geom's type and size attributes."""
+        hx, hy, hz = self.half
+        if self.round:
+            return f'type="capsule" fromto="0 {hx - hy} 0 0 {hy - hx} 0" size="{hx}"'
+        return f'type="box" size="{hx} {hy} {hz}"'
 
 
 TAB = TabSpec(TAB_HALF, PIN_HEIGHT)
-# cover with the LEAP hand: a bar along the whole edge, holding it at mid-height (why: module
-# docstring)
-LEAP_COVER_BAR = TabSpec((0.015, 0.13, 0.018), 0.018, whole_edge=True)
+# cover with the LEAP hand: a round bar along the whole edge, holding it at mid-height (why:
+# module docstring)
+LEAP_COVER_BAR = TabSpec((0.015, 0.145, 0.015), 0.015, whole_edge=True, round=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -212,8 +224,7 @@ def _cloth_xml(c: ClothSpec, tab: TabSpec = TAB) -> str:
  <worldbody>
   <body name="{TAB_NAME}" pos="0 0 {tab.half[2]}">
    <freejoint name="{TAB_NAME}_free"/>
-   <geom type="box" size="{tab.half[0]} {tab.half[1]} {tab.half[2]}" mass="{TAB_MASS}" rgba="{dark}"
-         condim="4" friction="1 0.01 0.0002"/>
+   <geom {tab.geom_xml()} mass="{TAB_MASS}" rgba="{dark}" condim="4" friction="1 0.01 0.0002"/>
    <flexcomp name="{CLOTH}" type="grid" count="{c.n} {c.n} 1"
              spacing="{c.spacing} {c.spacing} {c.spacing}"
              pos="{tab_offset(c, tab)} 0 {tab.pin_height - tab.half[2]}"
@@ -433,8 +444,8 @@ class CoverTask(ClothTask):
     overshoot: ClassVar[tuple[float, float]] = (0.05, 0.08)
     leap_hook: ClassVar[bool] = False  # the tab climbs the plate's edge: grasp and lift it
     carry_weight: ClassVar[tuple[float, float]] = (2.4, 2.8)  # a slower pull: the cage holds
-    # LEAP: lift the bar 1.5-2.5 cm, not 3-5 (N=30, seeds 0 / 1, train + test: 57/60, 57/60
-    # against 56/60, 53/60); the same held for the clip the LEAP used before the bar.
+    # LEAP: lift the bar 1.5-2.5 cm, not 3-5 (square bar, N=30, seeds 0 / 1, train + test:
+    # 57/60, 57/60 against 56/60, 53/60); the same held for the clip the LEAP used before.
     leap_lift_range: ClassVar[tuple[float, float]] = (0.015, 0.025)
 
     def tab_for(self, embodiment: Embodiment) -> TabSpec:
