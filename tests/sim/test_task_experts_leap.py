@@ -1,5 +1,6 @@
 """LEAP task experts' object-dependent choices: rotate's plans for wide objects, place's square
-box grasp, open's via pose (which keeps the arm's IK on the elbow-up branch)."""
+box grasp and its dumbbell grasp and carry, open's via pose (which keeps the arm's IK on the
+elbow-up branch)."""
 
 from __future__ import annotations
 
@@ -82,7 +83,7 @@ def test_place_grasps_by_shape() -> None:
     task = PlaceTask()
     assert task._leap_grasp(_obj(catalog.PICK_TEST, "navy_small_cube")) is task.leap_square_grasp
     assert task._leap_grasp(_obj(catalog.PICK_TEST, "grey_bar")) is task.leap_long_grasp
-    assert task._leap_grasp(_obj(catalog.PICK_TEST, "cyan_dumbbell")) is task.leap_long_grasp
+    assert task._leap_grasp(_obj(catalog.PICK_TEST, "cyan_dumbbell")) is task.leap_dumbbell_grasp
     assert task._leap_grasp(_obj(catalog.PICK_TEST, "brown_mug")) is task.leap_tall_parts_grasp
     # a plain block and a tall can: the default (None: `grasp.leap_grasp_for`)
     assert task._leap_grasp(_obj(catalog.PLACE_TRAIN, "blue_block")) is task.leap_grasp
@@ -122,3 +123,61 @@ def test_open_via_pose_keeps_the_arm_on_the_elbow_up_branch(monkeypatch) -> None
     assert min(joint4_at_grasp()) > 1.5
     monkeypatch.setattr(OpenTask, "leap_via_height", None)
     assert max(joint4_at_grasp()) < 1.5  # the failure the via pose removes
+
+
+def test_place_dumbbell_carry_is_for_leap_dumbbells_only(monkeypatch) -> None:
+    task = PlaceTask()
+    bell = _obj(catalog.PICK_TEST, "cyan_dumbbell")
+    assert task._is_dumbbell(bell)
+    for name in ("grey_bar", "brown_mug", "navy_small_cube", "lime_tall_can"):
+        assert not task._is_dumbbell(_obj(catalog.PICK_TEST, name)), name
+    centre = np.array([0.55, 0.1, 0.14])
+    gp = g.grasp_plan(bell, centre, 0.3, Embodiment.LEAP, leap=task._leap_grasp(bell))
+    moved = task._leap_carry(bell, gp)
+    ahead, side, below = task.leap_dumbbell_carry
+    assert task.leap_dumbbell_jitter[1] == 0.0  # the side offset is not jittered
+    # the planned offset, turned by the grasp yaw: its length and height, and ahead of the wrist
+    assert np.linalg.norm(moved.carry[:2]) == pytest.approx(math.hypot(ahead, side))
+    assert moved.carry[2] == pytest.approx(-below)
+    fingers = np.array([math.cos(gp.yaw), math.sin(gp.yaw)])
+    assert moved.carry[:2] @ fingers == pytest.approx(ahead)
+    bar = _obj(catalog.PICK_TEST, "grey_bar")
+    gp_bar = g.grasp_plan(bar, centre, 0.3, Embodiment.LEAP, leap=task._leap_grasp(bar))
+    assert task._leap_carry(bar, gp_bar) is gp_bar
+    # the gripper's plan of a dumbbell episode does not depend on the LEAP dumbbell settings
+    names = [o.name for o in catalog.PLACE_TEST]
+    _, before = _plan(Task.PLACE, Split.TEST, Embodiment.GRIPPER, names.index("cyan_dumbbell"))
+    monkeypatch.setattr(PlaceTask, "leap_dumbbell_grasp", None)
+    monkeypatch.setattr(PlaceTask, "leap_dumbbell_carry", None)
+    _, after = _plan(Task.PLACE, Split.TEST, Embodiment.GRIPPER, names.index("cyan_dumbbell"))
+    np.testing.assert_array_equal(before.wrist, after.wrist)
+
+
+@pytest.mark.slow
+def test_place_leap_dumbbell_episodes_that_the_long_grasp_dropped_across_the_rim(
+    monkeypatch,
+) -> None:
+    from videodex.sim.env import SimEnv
+
+    # test episodes (seed 0) of the dumbbell: with the long-object grasp (palm on top, 2 cm to
+    # the side, full jitter, carried as planned for it) 11 and 17 ended across the rim of a bowl
+    # and a plate
+    ids = (11, 17, 23)
+
+    def successes() -> list[bool]:
+        env = None
+        out = []
+        for i in ids:
+            ep = make_episode(Task.PLACE, Split.TEST, Embodiment.LEAP, i, 0)
+            assert ep.variant == "cyan_dumbbell"
+            env = env or SimEnv(Task.PLACE, ep.variant, Embodiment.LEAP)
+            start = env.reset(ep)
+            plan = env.impl.expert(ep, env.variant, np.asarray(start), expert_rng(ep))
+            out.append(env.execute(np.concatenate([plan.wrist, plan.hand], axis=1)).success)
+        return out
+
+    assert all(successes())
+    monkeypatch.setattr(PlaceTask, "leap_dumbbell_grasp", None)
+    monkeypatch.setattr(PlaceTask, "leap_dumbbell_carry", None)
+    monkeypatch.setattr(PlaceTask, "leap_dumbbell_jitter", (1.0, 1.0, 1.0))
+    assert successes()[:2] == [False, False]  # the failures the dumbbell grasp removes
