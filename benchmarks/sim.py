@@ -5,8 +5,9 @@ Prints one JSON line:
   object, the arm holding its pose) and of the cover scene (the 6 x 6 flex cloth, 5 ms steps);
 - renders_per_s_128: 128 x 128 renders of the policy camera;
 - episodes_per_min_per_core: evaluated episodes (reset + IK + a 200-step trajectory executed over
-  the task's duration + success) per minute of worker CPU time, per task, LEAP Hand, the
-  scripted expert as the predictor; target >= 20 for every task;
+  the task's duration + success) per minute of one worker's time (the episodes' wall seconds
+  summed), per task, LEAP Hand, the scripted expert as the predictor; target >= 20 for every
+  task; episodes_per_cpu_min: the same per minute of the worker's own CPU time;
 - scaling: evaluated pick episodes per minute of wall time with 1 .. N worker processes
   (`SCALING_EPISODES_PER_WORKER` episodes per worker, worker start-up included).
 Rates per second of CPU time (`*_cpu*`) count only this benchmark's own CPU time, so they stay
@@ -105,7 +106,7 @@ def main() -> None:
                 "expert_success_in_benchmark": {
                     k: round(v["success_rate"], 2) for k, v in per_task.items()
                 },
-                "episodes_per_min_per_cpu_second": per_cpu,
+                "episodes_per_cpu_min": per_cpu,
                 "min_episodes_per_min_per_core": min(per_core.values()),
                 "min_episodes_per_min_per_cpu": min(per_cpu.values()),
                 "target_episodes_per_min_per_core": TARGET_EPISODES_PER_MIN_PER_CORE,
