@@ -54,9 +54,9 @@ def test_rotate_picks_the_wide_plan_by_height() -> None:
 @pytest.mark.parametrize(
     ("variant", "hand", "turn"),
     [
-        ("lime_wide_block", CURLED, RotateTask.turn_range),
+        ("lime_wide_block", CURLED, RotateTask.leap_wide_flat.turn_range),
         ("navy_big_mug", tuple(g.LEAP_CAGE), RotateTask.leap_wide_tall.turn_range),
-        ("brown_ell", CURLED, RotateTask.turn_range),
+        ("brown_ell", CURLED, RotateTask.leap_wide_part.turn_range),
         ("pink_long_bar", tuple(g.LEAP_CAGE), RotateTask.turn_range),
     ],
 )

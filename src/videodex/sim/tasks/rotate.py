@@ -4,7 +4,7 @@ World and initial state as pick (objects with a clear heading: bars, T, L, mugs,
 Success: at the end the object rests on the table (lifted < 1.5 cm, tilted < 25 deg), within
 6 cm of where it started, its heading turned by at least `MIN_TURN` (headings are compared
 modulo 180 deg, so a bar turned by 90 deg counts as 90 deg).
-Expert: grasp as in pick (the level cage grasp), lift 2.5-3.5 cm, turn the wrist 65-85 deg
+Expert: grasp as in pick (the level cage grasp), lift 2.5-3.5 cm, turn the wrist 70-90 deg
 about the vertical through the object's grip point in the hand, put it down, open, back off
 upwards. LEAP, objects squeezed across more than `RotateTask.leap_wide` (5.5 cm), see
 `LeapWide`: an L or T is grasped by its narrowest arm (`narrow_part`) and turned about the
@@ -124,12 +124,18 @@ class RotateTask(PickTask):
     # seeds 0 / 1: train 55, 56 -> 60, 60; test 60, 60 -> 60, 60.
     gripper_part_min_length: ClassVar[float | None] = 0.04  # m
     gripper_part_width: ClassVar[float] = 0.05  # m
-    turn_range: ClassVar[tuple[float, float]] = (65.0, 85.0)  # deg
+    # deg; 70-90, not 65-85 (with `leap_grasp` below, LEAP train N=60, seeds 0 / 1 / 2: 57, 56,
+    # 57 -> 60, 57, 57; the gripper stays at 60/60 on both splits, seeds 0 / 1)
+    turn_range: ClassVar[tuple[float, float]] = (70.0, 90.0)
     turn_weight: ClassVar[tuple[float, float]] = (1.8, 2.2)
     turn_sign: ClassVar[float] = -1.0  # 0: towards the centre line; +-1: always that way
     # the level cage grasp for every object: the turn is a pure yaw of the wrist about the
-    # object's vertical (the tall objects' pitched grasp is for pick only)
-    leap_grasp: ClassVar[g.LeapGrasp] = g.LEAP_GRASP
+    # object's vertical (the tall objects' pitched grasp is for pick only), the wrist 15 cm
+    # behind the object, not 14 (the cage holds it nearer the palm; with 14 cm it was swept
+    # 9-11 cm aside in the turn). LEAP train, N=60, seeds 0 / 1 / 2: 54, 51, 56 -> 57, 56, 57
+    # (back 0.13: 22 on seed 1; 0.145: 58, 56, 56; 0.16: 54 on seed 1); test, seeds 0 / 2:
+    # 58, 58 -> 59, 59. A slower turn, the palm 1 cm lower or a lower lift: no gain.
+    leap_grasp: ClassVar[g.LeapGrasp] = g.LeapGrasp(back=0.15)
 
     def wide_plan(self, obj: ObjectSpec) -> LeapWide:
         """The LEAP plan for `obj` when it is too wide for the cage and grasped whole."""
