@@ -67,7 +67,8 @@ CURLED = (0.0, 1.2, 1.6, 1.6) * 3 + (2.0, 0.0, 0.8, 0.8)
 class LeapWide:
     """The LEAP expert's plan for an object squeezed across more than `RotateTask.leap_wide`:
     the cage offsets, the closed hand (16,) rad (None: `grasp.LEAP_CAGE`), and the lift (m) and
-    turn (deg) ranges."""
+    turn (deg) ranges. The gripper's part grasp (`RotateTask.gripper_part_plan`) uses only the
+    lift and turn ranges."""
 
     grasp: g.LeapGrasp = g.LEAP_GRASP
     closed: tuple[float, ...] | None = None
@@ -119,11 +120,13 @@ class RotateTask(PickTask):
     )
     # gripper, multi-part objects: grasp the narrowest part at most `gripper_part_width` across
     # and at least `gripper_part_min_length` long (a T's stem, a dumbbell's bar, an L's arm;
-    # None: the whole object), turned about the object's origin. Grasped whole, a T's stem met one finger
-    # and the T slipped round in the jaws (turned 17-31 deg): yellow_tee 3/8 -> 8/8; N=60,
-    # seeds 0 / 1: train 55, 56 -> 60, 60; test 60, 60 -> 60, 60.
+    # None: the whole object), turned about the object's origin, barely lifted (0-5 mm) and
+    # turned 65-85 deg (`gripper_part_plan`, as the LEAP's part grasp). Grasped whole, a T's
+    # stem met one finger and the T slipped round in the jaws (turned 17-31 deg): yellow_tee
+    # 3/8 -> 8/8; N=60, seeds 0 / 1: train 55, 56 -> 60, 60; test 60, 60 -> 60, 60.
     gripper_part_min_length: ClassVar[float | None] = 0.04  # m
     gripper_part_width: ClassVar[float] = 0.05  # m
+    gripper_part_plan: ClassVar[LeapWide] = LeapWide(lift_range=(0.0, 0.005))
     # deg; 70-90, not 65-85 (with `leap_grasp` below, LEAP train N=60, seeds 0 / 1 / 2: 57, 56,
     # 57 -> 60, 57, 57; the gripper stays at 60/60 on both splits, seeds 0 / 1)
     turn_range: ClassVar[tuple[float, float]] = (70.0, 90.0)
@@ -177,7 +180,7 @@ class RotateTask(PickTask):
             part = narrow_part(variant, self.gripper_part_width, self.gripper_part_min_length)
         wp = None
         if part is not None:
-            wp = self.leap_wide_part
+            wp = self.leap_wide_part if leap else self.gripper_part_plan
         elif wide:
             wp = self.wide_plan(variant)
         lg = wp.grasp if wp is not None else self.leap_grasp
