@@ -132,23 +132,27 @@ def test_place_dumbbell_carry_is_for_leap_dumbbells_only(monkeypatch) -> None:
     for name in ("grey_bar", "brown_mug", "navy_small_cube", "lime_tall_can"):
         assert not task._is_dumbbell(_obj(catalog.PICK_TEST, name)), name
     centre = np.array([0.55, 0.1, 0.14])
-    gp = g.grasp_plan(bell, centre, 0.3, Embodiment.LEAP, leap=task._leap_grasp(bell))
-    moved = task._leap_carry(bell, gp)
-    ahead, side, below = task.leap_dumbbell_carry
+    lg = task._leap_grasp(bell)
+    moved = g.grasp_plan(bell, centre, 0.3, Embodiment.LEAP, leap=lg)
+    ahead, side, below = lg.carry_ahead, lg.carry_side, lg.carry_below
+    assert side != lg.side  # carried where it hangs, not where it was grasped
     assert task.leap_dumbbell_jitter[1] == 0.0  # the side offset is not jittered
     # the planned offset, turned by the grasp yaw: its length and height, and ahead of the wrist
     assert np.linalg.norm(moved.carry[:2]) == pytest.approx(math.hypot(ahead, side))
     assert moved.carry[2] == pytest.approx(-below)
-    fingers = np.array([math.cos(gp.yaw), math.sin(gp.yaw)])
+    fingers = np.array([math.cos(moved.yaw), math.sin(moved.yaw)])
     assert moved.carry[:2] @ fingers == pytest.approx(ahead)
+    # a long object that is not a dumbbell keeps the cage's own carry
     bar = _obj(catalog.PICK_TEST, "grey_bar")
     gp_bar = g.grasp_plan(bar, centre, 0.3, Embodiment.LEAP, leap=task._leap_grasp(bar))
-    assert task._leap_carry(bar, gp_bar) is gp_bar
+    default = g.LeapGrasp()
+    assert gp_bar.carry[2] == pytest.approx(-default.carry_below)
+    bar_fingers = np.array([math.cos(gp_bar.yaw), math.sin(gp_bar.yaw)])
+    assert gp_bar.carry[:2] @ bar_fingers == pytest.approx(default.carry_ahead)
     # the gripper's plan of a dumbbell episode does not depend on the LEAP dumbbell settings
     names = [o.name for o in catalog.PLACE_TEST]
     _, before = _plan(Task.PLACE, Split.TEST, Embodiment.GRIPPER, names.index("cyan_dumbbell"))
     monkeypatch.setattr(PlaceTask, "leap_dumbbell_grasp", None)
-    monkeypatch.setattr(PlaceTask, "leap_dumbbell_carry", None)
     _, after = _plan(Task.PLACE, Split.TEST, Embodiment.GRIPPER, names.index("cyan_dumbbell"))
     np.testing.assert_array_equal(before.wrist, after.wrist)
 
@@ -178,6 +182,5 @@ def test_place_leap_dumbbell_episodes_that_the_long_grasp_dropped_across_the_rim
 
     assert all(successes())
     monkeypatch.setattr(PlaceTask, "leap_dumbbell_grasp", None)
-    monkeypatch.setattr(PlaceTask, "leap_dumbbell_carry", None)
     monkeypatch.setattr(PlaceTask, "leap_dumbbell_jitter", (1.0, 1.0, 1.0))
     assert successes()[:2] == [False, False]  # the failures the dumbbell grasp removes

@@ -45,6 +45,7 @@ class LeapGrasp:
     grip_ahead: float = 0.13  # m, where the closed cage holds the object, ahead of the wrist
     carry_ahead: float = 0.055  # m, where a lifted object hangs in the cage, ahead of the wrist
     carry_below: float = 0.06  # m, and below the wrist
+    carry_side: float | None = None  # m, and towards the ring finger (None: `side`)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,7 +162,8 @@ def grasp_plan(
             wrist = pitch_about(wrist, np.array([centre[0], centre[1], pos[2]]), leap.pitch)
         hand = LEAP_CAGE if closed is None else closed
         grip = pos[:2] + _rot2(yaw, (leap.grip_ahead, leap.side))
-        carry = _rot2(yaw, (leap.carry_ahead, leap.side))
+        carry_side = leap.side if leap.carry_side is None else leap.carry_side
+        carry = _rot2(yaw, (leap.carry_ahead, carry_side))
         return GraspPlan(
             wrist,
             yaw,

@@ -13,7 +13,7 @@ choices (`PlaceTask._leap_grasp`, `_leap_yaw`): square boxes grasped 1 cm higher
 nearer the palm (the fingers otherwise land on the table in front of a small cube and catch it
 only on the lift) with the hand's yaw kept above -12 deg (a quarter turn up: negative yaws
 failed 60 %), long objects with the palm on their top, a mug straight ahead in the level cage;
-dumbbells (`leap_dumbbell_*`): the palm on top with the object 1 cm less to the ring-finger side,
+dumbbells (`leap_dumbbell_grasp`, `_jitter`): the palm on top with the object 1 cm less to the ring-finger side,
 no side jitter (half the rest), the carry planned where they hang (they spin 40-60 deg in the
 cage on the lift) and released lower.
 LEAP test split, N=60, seeds 0 / 1: 47/60 -> 53/60, 52/60 -> (dumbbells) 56/60, 55/60; N=30,
@@ -32,7 +32,6 @@ across the bar (96 / 95 / 92 / 60), a tighter, softer, spread or thumb-first clo
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any, ClassVar
 
@@ -113,16 +112,16 @@ class PlaceTask(SimTask):
     leap_long_grasp: ClassVar[g.LeapGrasp | None] = g.LeapGrasp(above_top=0.0)
     # LEAP, long multi-part objects (a dumbbell: two weights on a bar): the palm on their top, the
     # object 1 cm (not 2 cm) towards the ring finger (the 60 dumbbell episodes of N=360, seeds
-    # 0 + 1, side 2 / 1 / 0 / -1 cm: 42+42 / 49+55 / 48+48 / 22+19 of 120). None: the long grasp
-    leap_dumbbell_grasp: ClassVar[g.LeapGrasp | None] = g.LeapGrasp(side=0.01, above_top=0.0)
-    # LEAP, dumbbells: where the lifted object's centre is planned relative to the wrist (m:
-    # ahead, towards the ring finger, below). It spins 40-60 deg in the cage on the lift and
-    # hangs tilted 20-50 deg, measured 4.5 cm ahead, 2.7 cm to the side, ~10 cm below; planning
-    # with 4 cm below (not the measured 10) lowers it onto the container's floor before the hand
-    # opens, and carries it that much lower over the rim (below 6 / 4 / 8 cm: 107 / 108 / 107
-    # of 120; 104 with the long grasp's carry: 5.5 cm ahead, 1 cm to the side, 6 cm below).
-    # None: the grasp's own.
-    leap_dumbbell_carry: ClassVar[tuple[float, float, float] | None] = (0.045, 0.027, 0.04)
+    # 0 + 1, side 2 / 1 / 0 / -1 cm: 42+42 / 49+55 / 48+48 / 22+19 of 120). None: the long grasp.
+    # The carry: where the lifted object's centre is planned relative to the wrist. It spins
+    # 40-60 deg in the cage on the lift and hangs tilted 20-50 deg, measured 4.5 cm ahead, 2.7 cm
+    # to the side, ~10 cm below; planning with 4 cm below (not the measured 10) lowers it onto
+    # the container's floor before the hand opens, and carries it that much lower over the rim
+    # (below 6 / 4 / 8 cm: 107 / 108 / 107 of 120; 104 with the long grasp's carry: 5.5 cm
+    # ahead, 1 cm to the side, 6 cm below).
+    leap_dumbbell_grasp: ClassVar[g.LeapGrasp | None] = g.LeapGrasp(
+        side=0.01, above_top=0.0, carry_ahead=0.045, carry_side=0.027, carry_below=0.04
+    )
     # LEAP, dumbbells: scales of the wrist's grasp jitter (back, side, height). The grasp is
     # sensitive to the side offset (above), so the side jitter (3 mm) is dropped and the others
     # halved (the 60 dumbbell episodes of N=360, seeds 0 + 1 + 2: jitter x1: 52+56+51, side x0:
@@ -218,15 +217,6 @@ class PlaceTask(SimTask):
             return self.leap_long_grasp
         return self.leap_grasp
 
-    def _leap_carry(self, obj: ObjectSpec, gp: g.GraspPlan) -> g.GraspPlan:
-        """`gp` with the carried object's planned offset for `obj` (`leap_dumbbell_carry`)."""
-        if self.leap_dumbbell_carry is None or not self._is_dumbbell(obj):
-            return gp
-        ahead, side, below = self.leap_dumbbell_carry
-        c, s = math.cos(gp.yaw), math.sin(gp.yaw)
-        carry = np.array([c * ahead - s * side, s * ahead + c * side, -below])
-        return dataclasses.replace(gp, carry=carry)
-
     def _leap_yaw(self, embodiment: Embodiment, obj: ObjectSpec, obj_yaw: float) -> float | None:
         """The hand yaw (rad) for `obj` at `obj_yaw` rad (None: `grasp.grasp_yaw`'s choice)."""
         if embodiment is not Embodiment.LEAP or self.leap_square_min_yaw is None:
@@ -256,8 +246,6 @@ class PlaceTask(SimTask):
             leap=self._leap_grasp(variant) if leap else self.leap_grasp,
             yaw=self._leap_yaw(episode.embodiment, variant, st["object_yaw"]),
         )
-        if leap:
-            gp = self._leap_carry(variant, gp)
         # carried: the object's bottom `clear` above the rim; released 1-2 cm above it
         bottom = -gp.carry[2] + variant.half_height  # wrist height above the object's bottom
         lifted = gp.wrist.copy()
