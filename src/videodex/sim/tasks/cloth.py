@@ -200,7 +200,8 @@ CLOTH_TEST = (
 
 
 def tab_object(c: ClothSpec, tab: TabSpec = TAB) -> ObjectSpec:
-    """The grip tab as an object (for the grasp planner); its frame is the tab body's."""
+    """The grip tab as an object for the grasp planner: a box of the tab's bounding box (a round
+    tab too); its frame is the tab body's."""
     dark = (*tuple(0.6 * v for v in c.rgba[:3]), 1.0)
     return ObjectSpec(TAB_NAME, (Part("box", tab.half),), TAB_MASS, dark)
 

@@ -13,9 +13,9 @@ choices (`PlaceTask._leap_grasp`, `_leap_yaw`): square boxes grasped 1 cm higher
 nearer the palm (the fingers otherwise land on the table in front of a small cube and catch it
 only on the lift) with the hand's yaw kept above -12 deg (a quarter turn up: negative yaws
 failed 60 %), long objects with the palm on their top, a mug straight ahead in the level cage;
-dumbbells (`leap_dumbbell_grasp`, `_jitter`): the palm on top with the object 1 cm less to the ring-finger side,
-no side jitter (half the rest), the carry planned where they hang (they spin 40-60 deg in the
-cage on the lift) and released lower.
+dumbbells (`leap_dumbbell_grasp`, `leap_dumbbell_jitter`): the palm on top with the object 1 cm
+less to the ring-finger side, no side jitter (half the rest), the carry planned where they hang
+(they spin 40-60 deg in the cage on the lift) and released lower.
 LEAP test split, N=60, seeds 0 / 1: 47/60 -> 53/60, 52/60 -> (dumbbells) 56/60, 55/60; N=30,
 seed 0: 25/30 -> 27/30; N=120, seeds 0 / 1 / 2: 109, 107, 109 -> 113, 112, 113 of 120; the
 dumbbell alone (its 60 episodes of N=360, seeds 0 / 1 / 2): 42, 42, 46 -> 56, 59, 57 of 60.
