@@ -15,6 +15,7 @@ from videodex.experiments.report import cell_text, table_csv
 from videodex.experiments.run import CellRecord, resolve_scale, run_table
 from videodex.experiments.stages import learner_key
 from videodex.experiments.tables import TABLES, Row, Table, recipe_for
+from videodex.experiments.versions import code_version
 from videodex.policy.config import ConfigError, Method
 
 
@@ -27,15 +28,16 @@ def test_stage_cache_runs_once_and_reuses(tmp_path):
         (out / "x.txt").write_text("hi")
         return {"n": 1}
 
-    a = cache.run("s", {"k": 1}, make)
-    b = cache.run("s", {"k": 1}, make)
-    c = cache.run("s", {"k": 2}, make)
+    a = cache.run("robot-first", {"k": 1}, make)
+    b = cache.run("robot-first", {"k": 1}, make)
+    c = cache.run("robot-first", {"k": 2}, make)
     assert a == b != c and len(calls) == 2
-    summary = cache.summary("s", {"k": 1})
+    summary = cache.summary("robot-first", {"k": 1})
     assert summary["n"] == 1 and summary["wall_s"] >= 0
-    n, total = cache.wall_times()["s"]
+    n, total = cache.wall_times()["robot-first"]
     assert n == 2 and total >= 0
-    assert json.loads((a / "key.json").read_text()) == {"stage": "s", "k": 1}
+    key = json.loads((a / "key.json").read_text())
+    assert key == {"stage": "robot-first", "k": 1, "code_version": code_version("robot-first")}
 
 
 def test_stage_cache_reruns_an_unfinished_stage(tmp_path):
@@ -45,10 +47,10 @@ def test_stage_cache_reruns_an_unfinished_stage(tmp_path):
         raise RuntimeError("killed")
 
     with pytest.raises(RuntimeError):
-        cache.run("s", {"k": 1}, boom)
-    assert not cache.done("s", {"k": 1})
-    cache.run("s", {"k": 1}, lambda out: None)
-    assert cache.done("s", {"k": 1})
+        cache.run("robot-first", {"k": 1}, boom)
+    assert not cache.done("robot-first", {"k": 1})
+    cache.run("robot-first", {"k": 1}, lambda out: None)
+    assert cache.done("robot-first", {"k": 1})
 
 
 def test_stage_key_is_order_independent():

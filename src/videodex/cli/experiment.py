@@ -25,7 +25,7 @@ def _weights(items: list[str] | None) -> dict[str, str]:
 
 
 def experiment(
-    name: Annotated[str, typer.Argument(help=NAMES)],
+    name: Annotated[str | None, typer.Argument(help=NAMES)] = None,
     out: Annotated[Path | None, typer.Option(help="output folder (default runs/<name>)")] = None,
     scale: Annotated[str, typer.Option(help="quick | demo | full")] = "full",
     quick: Annotated[
@@ -47,8 +47,20 @@ def experiment(
     oracle: Annotated[
         bool, typer.Option(help="efficiency: add the oracle row (true object position)")
     ] = False,
+    list_cache: Annotated[
+        bool,
+        typer.Option(
+            help="list the stage cache (--cache): what is there, from which code "
+            "version, and what is stale; runs nothing"
+        ),
+    ] = False,
 ) -> None:
     """Run one of the paper's experiments: every cell cached, so a rerun resumes."""
+    if list_cache:
+        _list_cache(cache or Path("runs") / ("cache-quick" if quick else "cache"))
+        return
+    if name is None:
+        fail(f"name an experiment: {NAMES} (or --list-cache)")
     from videodex.experiments.recipe import ConfigError
     from videodex.experiments.run import resolve_scale, run_table
     from videodex.experiments.tables import TABLES
@@ -117,6 +129,26 @@ def demo(
     records = run_demo(out, quick=quick)
     _print(records)
     typer.echo(f"report: {out / 'report.md'}")
+
+
+def _list_cache(root: Path) -> None:
+    """One line per stage folder: kind, folder, status, the version that made it, wall time."""
+    from videodex.experiments.cache import StageCache
+
+    if not root.is_dir():
+        fail(f"{root}: no stage cache there (--cache names one)")
+    entries = StageCache(root).entries()
+    typer.echo(f"{'stage':<18} {'entry':<12} {'status':<10} {'videodex':<9} {'code':<16} wall")
+    for e in entries:
+        wall = "" if e.wall_s is None else f"{e.wall_s:.0f} s"
+        typer.echo(f"{e.stage:<18} {e.folder.name:<12} {e.status:<10} {e.videodex or '-':<9} "
+                   f"{e.code or '(none)':<16} {wall}")  # fmt: skip
+    counts = {s: sum(e.status == s for e in entries) for s in ("current", "stale", "unfinished")}
+    typer.echo(f"{len(entries)} entries in {root}: " + ", ".join(f"{n} {s}" for s, n in
+                                                                   counts.items()))  # fmt: skip
+    if counts["stale"]:
+        typer.echo("stale entries were made by other code: they are recomputed beside, never "
+                   "reused; delete their folders to reclaim the space")  # fmt: skip
 
 
 def _print(records) -> None:

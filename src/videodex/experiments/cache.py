@@ -7,10 +7,15 @@ the hash of what decides its result, so a second run (or another table) reuses i
 `run` calls `fn(out_dir)` only when `out_dir/DONE` is missing; the stage may itself resume
 (collection, retargeting and training do), so a killed job loses at most the unfinished piece.
 `key.json` beside the output says what the folder holds, so a person can find a stage's output.
+
+Every key also carries the code that computes the stage (`videodex.experiments.versions`): an
+entry made by older code is not reused but recomputed beside it; `entries()` says which are
+stale (`videodex experiment --list-cache`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -20,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from videodex.data.atomic import atomic_write_json
+from videodex.experiments.versions import code_version
 
 log = logging.getLogger(__name__)
 DONE = "DONE.json"
@@ -37,8 +43,12 @@ class StageCache:
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root)
 
+    def full_key(self, stage: str, key: dict[str, Any]) -> dict[str, Any]:
+        """`key` with the stage's code version (`versions.code_version`) under "code_version"."""
+        return {**key, "code_version": code_version(stage)}
+
     def path(self, stage: str, key: dict[str, Any]) -> Path:
-        return self.root / stage / stage_key(key)
+        return self.root / stage / stage_key(self.full_key(stage, key))
 
     def done(self, stage: str, key: dict[str, Any]) -> bool:
         return (self.path(stage, key) / DONE).exists()
@@ -59,7 +69,7 @@ class StageCache:
             log.info("%s: reusing %s", stage, out)
             return out
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "key.json", {"stage": stage, **key})
+        atomic_write_json(out / "key.json", {"stage": stage, **self.full_key(stage, key)})
         t0 = time.perf_counter()
         summary = dict(fn(out) or {})
         summary.setdefault("wall_s", round(time.perf_counter() - t0, 2))
@@ -80,3 +90,53 @@ class StageCache:
 
     def summary(self, stage: str, key: dict[str, Any]) -> dict[str, Any]:
         return json.loads((self.path(stage, key) / DONE).read_text())
+
+    def entries(self) -> list[CacheEntry]:
+        """Every stage folder under the root, with what made it and whether it is current."""
+        out = []
+        for key_file in sorted(self.root.glob("*/*/key.json")):
+            folder = key_file.parent
+            try:
+                key = json.loads(key_file.read_text())
+            except (ValueError, OSError):
+                key = {}
+            version = key.get("code_version") or {}
+            version = version if isinstance(version, dict) else {}
+            try:
+                current = code_version(folder.parent.name)
+            except KeyError:  # a stage kind this code no longer has
+                current = None
+            done = folder / DONE
+            wall = None
+            if done.exists():
+                try:
+                    wall = float(json.loads(done.read_text()).get("wall_s", 0.0))
+                except (ValueError, OSError):
+                    wall = None
+            out.append(CacheEntry(
+                stage=folder.parent.name, folder=folder, done=done.exists(),
+                videodex=version.get("videodex"), code=version.get("code"),
+                stale=version != current, wall_s=wall,
+            ))  # fmt: skip
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class CacheEntry:
+    """One stage folder: its kind, whether it finished, the package version and code digest
+    that made it (None for entries made before keys carried them) and whether that code is
+    still today's (`stale`: it would be recomputed, not reused)."""
+
+    stage: str
+    folder: Path
+    done: bool
+    videodex: str | None
+    code: str | None
+    stale: bool
+    wall_s: float | None
+
+    @property
+    def status(self) -> str:
+        if self.stale:
+            return "stale"
+        return "current" if self.done else "unfinished"
