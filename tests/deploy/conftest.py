@@ -64,3 +64,69 @@ def tiny_ckpt(tmp_path_factory):
         return cache[key]
 
     return get
+
+
+class MinJerkPredictor:
+    """A scripted Predictor: the wrist moves by `delta` (3,) m from the measured start along a
+    minimum-jerk profile over the 200 steps; rotation and hand keep their start."""
+
+    def __init__(self, delta=(0.1, 0.0, 0.0)) -> None:
+        self.delta = np.asarray(delta, float)
+
+    def predict_batch(self, images: np.ndarray, states: np.ndarray) -> np.ndarray:
+        s = np.linspace(0.0, 1.0, 200)[:, None]
+        profile = 10 * s**3 - 15 * s**4 + 6 * s**5
+        out = []
+        for start in np.asarray(states, float):
+            goal = start.copy()
+            goal[:3] += self.delta
+            out.append(start + (goal - start) * profile)
+        return np.stack(out).astype(np.float32)
+
+
+@pytest.fixture
+def min_jerk():
+    """MinJerkPredictor: min_jerk(delta) -> a Predictor moving the wrist by delta (m)."""
+    return MinJerkPredictor
+
+
+@pytest.fixture
+def leap_rig(tmp_path):
+    """Factory: leap_rig(api=None, **config) -> (api, bus, robot, config): an XArmRobot on a
+    FakeXArmAPI (at the home posture) and a LeapHand on a FakeBus (fingers open), with a
+    DeployConfig for xarm+leap (a file camera, 1 s, no settle, no previews, loose loop timing
+    unless `limits` is given)."""
+    from videodex.deploy import leap
+    from videodex.deploy.executor import DeployConfig
+    from videodex.deploy.fake_dynamixel import FakeBus, FakePortHandler
+    from videodex.deploy.fake_xarm import FakeXArmAPI
+    from videodex.deploy.leap import LeapConfig, LeapHand
+    from videodex.deploy.planner import Kinematics
+    from videodex.deploy.robots import XArmRobot
+    from videodex.deploy.safety import SafetyLimits
+    from videodex.deploy.xarm import XArm, XArmConfig
+    from videodex.video.images import write_image
+
+    def make(api=None, *, xarm: XArmConfig | None = None, **cfg):
+        kin = Kinematics("leap", SafetyLimits())
+        api = api or FakeXArmAPI(q0=kin.home_q)
+        bus = FakeBus()
+        for i, q in enumerate(hand_open("leap")):
+            bus.motors[i].set(leap.ADDR_PRESENT_POSITION, int(leap.joint_to_ticks(q)))
+        arm = XArm(api, xarm or XArmConfig(settle_s=0.0))
+        robot = XArmRobot(arm, LeapHand(LeapConfig(), FakePortHandler(bus)))
+        image = tmp_path / "first.png"
+        write_image(image, np.full((64, 80, 3), 120, np.uint8))
+        base = dict(
+            backend="xarm+leap",
+            camera=str(image),
+            confirm=True,
+            preview_video=False,
+            plots=False,
+            duration=1.0,
+            settle=0.0,
+            limits=SafetyLimits(max_loop_lateness_s=1.0),
+        )
+        return api, bus, robot, DeployConfig(**{**base, **cfg})
+
+    return make

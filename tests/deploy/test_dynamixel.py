@@ -154,3 +154,42 @@ def test_a_missing_serial_port_is_a_driver_error():
     hand = LeapHand(LeapConfig(device="/dev/ttyDOESNOTEXIST"))
     with pytest.raises(DriverError, match="cannot open port /dev/ttyDOESNOTEXIST"):
         hand.connect()
+
+
+def test_a_pending_hardware_error_refuses_the_connection():
+    bus, hand = _hand()
+    bus.motors[9].hardware_error(0x24)  # overload + overheating: the servo cut its torque
+    with pytest.raises(
+        DriverError, match=r"LEAP joint 9 \(id 9\): hardware error overheating, overload \(0x24\)"
+    ):
+        hand.connect()
+    assert all(m.get(leap.ADDR_TORQUE_ENABLE) == 0 for m in bus.motors.values())
+    assert not hand.torque
+
+
+def test_hardware_errors_are_read_in_the_loop():
+    bus, hand = _hand()
+    hand.connect()
+    for _ in range(7):
+        hand.check(hand.read())
+    bus.motors[2].hardware_error(0x01)  # input voltage: no shutdown, the Alert bit is set
+    with pytest.raises(DriverError, match=r"joint 2 \(id 2\): hardware error input voltage"):
+        for _ in range(hand.cfg.hardware_error_every):
+            hand.check(hand.read())
+    reads = [p for p in bus.packets if p.instruction == fd.INST_SYNC_READ]
+    assert any(int.from_bytes(p.params[:2], "little") == leap.ADDR_HARDWARE_ERROR for p in reads)
+    with pytest.raises(DriverError, match="hardware error input voltage"):
+        hand.write(2, leap.ADDR_GOAL_CURRENT, 2, 100)  # any status packet's Alert bit, decoded
+
+
+def test_stop_holds_the_hand_and_close_keeps_it():
+    bus, hand = _hand()
+    hand.connect()
+    q = np.full(16, 0.4)
+    hand.command(q)
+    hand.hold()
+    assert all(m.get(leap.ADDR_TORQUE_ENABLE) == 1 for m in bus.motors.values())
+    ticks = leap.joint_to_ticks(q).tolist()
+    assert [m.get(leap.ADDR_GOAL_POSITION) for m in bus.motors.values()] == ticks
+    hand.close()
+    assert all(m.get(leap.ADDR_TORQUE_ENABLE) == 1 for m in bus.motors.values())

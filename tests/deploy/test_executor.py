@@ -1,6 +1,7 @@
 """The executor end to end: sim and dry-run run a checkpoint; the real backends on their fakes;
-an injected driver error or Ctrl-C mid-trajectory stops the arm and relaxes the hand; a
-violating prediction is refused before anything moves."""
+an injected driver error or Ctrl-C mid-trajectory stops the arm and holds the hand (relaxes it
+on request); a violating prediction is refused before anything moves; pose mode is refused on
+the real robot."""
 
 from __future__ import annotations
 
@@ -97,7 +98,11 @@ def test_declining_the_confirmation_moves_nothing(tmp_path, tiny_ckpt):
     assert "command" not in kinds
 
 
-def _real_leap(tmp_path, api=None):
+# a loaded test machine may pause a loop for a moment: only the timing tests use the default
+LOOSE_TIMING = SafetyLimits(max_loop_lateness_s=1.0)
+
+
+def _real_leap(tmp_path, api=None, **cfg):
     kin = Kinematics("leap", SafetyLimits())
     api = api or FakeXArmAPI(q0=kin.home_q)
     bus = FakeBus()
@@ -109,7 +114,8 @@ def _real_leap(tmp_path, api=None):
     )
     image = tmp_path / "first.png"
     write_image(image, np.full((64, 80, 3), 120, np.uint8))
-    cfg = _cfg(backend="xarm+leap", camera=str(image), duration=1.0, settle=0.0)
+    base = dict(duration=1.0, settle=0.0, limits=LOOSE_TIMING)
+    cfg = _cfg(backend="xarm+leap", camera=str(image), **{**base, **cfg})
     return api, bus, robot, cfg
 
 
@@ -138,10 +144,29 @@ def test_injected_xarm_error_mid_trajectory_stops_everything(tmp_path, tiny_ckpt
     i_stop = max(i for i, n in enumerate(names) if n == "set_state" and api.calls[i].args == (4,))
     assert "set_servo_angle_j" not in names[i_stop:]  # nothing was sent after the stop
     assert sum(n == "set_servo_angle_j" for n in names) == 20
-    assert _torque(bus) == [0] * 16  # the hand is relaxed
+    assert _torque(bus) == [1] * 16  # the hand holds (a grasped object is not dropped)
     report = (tmp_path / "report.md").read_text()
     assert "aborted" in report and "error_code 31" in report
+    assert "hand: held at its last target" in report
     assert np.load(tmp_path / "recording.npz")["t"].shape == (19,)  # ticks before the fault
+
+
+def test_relax_on_stop_relaxes_the_hand(tmp_path, tiny_ckpt):
+    api, bus, robot, cfg = _real_leap(tmp_path, relax_on_stop=True)
+    api.inject_error(code=31, after=20)
+    with pytest.raises(DriverError, match="error_code 31"):
+        deploy(_load(tiny_ckpt, "leap"), cfg, tmp_path, embodiment="leap", robot=robot)
+    assert _torque(bus) == [0] * 16
+    assert "hand: relaxed" in (tmp_path / "report.md").read_text()
+
+
+def test_a_finished_run_stops_the_arm_and_the_hand_keeps_its_grasp(tmp_path, tiny_ckpt):
+    api, bus, robot, cfg = _real_leap(tmp_path)
+    res = deploy(_load(tiny_ckpt, "leap"), cfg, tmp_path, embodiment="leap", robot=robot)
+    assert res.status == "done" and api.state == 4
+    assert _torque(bus) == [1] * 16
+    goals = [m.get(leap.ADDR_GOAL_POSITION) for m in bus.motors.values()]
+    assert goals == leap.joint_to_ticks(res.plan.hand[-1]).tolist()
 
 
 class _CtrlC(FakeXArmAPI):
@@ -151,30 +176,68 @@ class _CtrlC(FakeXArmAPI):
         return super().set_servo_angle_j(angles, *a, **kw)
 
 
-def test_ctrl_c_stops_the_arm_and_relaxes_the_hand(tmp_path, tiny_ckpt):
+def test_ctrl_c_stops_the_arm_and_holds_the_hand(tmp_path, tiny_ckpt):
     kin = Kinematics("leap", SafetyLimits())
     api, bus, robot, cfg = _real_leap(tmp_path, _CtrlC(q0=kin.home_q))
     with pytest.raises(KeyboardInterrupt):
         deploy(_load(tiny_ckpt, "leap"), cfg, tmp_path, embodiment="leap", robot=robot)
     assert ("set_state", (4,)) in [(c.name, c.args) for c in api.calls]
-    assert _torque(bus) == [0] * 16
+    assert _torque(bus) == [1] * 16
     assert "KeyboardInterrupt" in (tmp_path / "report.md").read_text()
 
 
-def test_xarm_gripper_on_fakes_in_pose_mode(tmp_path, tiny_ckpt):
+def test_xarm_gripper_on_fakes_streams_joints(tmp_path, tiny_ckpt):
     kin = Kinematics("gripper", SafetyLimits())
     api = FakeXArmAPI(q0=kin.home_q)
     robot = XArmRobot(XArm(api, XArmConfig(settle_s=0.0)), XArmGripper(api))
     image = tmp_path / "first.png"
     write_image(image, np.zeros((48, 48, 3), np.uint8))
-    cfg = _cfg(backend="xarm+gripper", camera=str(image), duration=1.0, settle=0.0, arm_mode="pose")
+    cfg = _cfg(
+        backend="xarm+gripper", camera=str(image), duration=1.0, settle=0.0, limits=LOOSE_TIMING
+    )
     res = deploy(_load(tiny_ckpt, "gripper"), cfg, tmp_path, embodiment="gripper", robot=robot)
     assert res.status == "done"
-    poses = [c.args[0] for c in api.calls if c.name == "set_servo_cartesian"]
-    assert len(poses) == 51
-    pos, _ = kin.flange_pose(res.plan.arm[-1])
-    np.testing.assert_allclose(np.array(poses[-1][:3]) / 1000, pos, atol=1e-9)
+    joints = [c.args[0] for c in api.calls if c.name == "set_servo_angle_j"]
+    assert len(joints) == 51 and "set_servo_cartesian" not in api.names()
+    np.testing.assert_allclose(joints[-1], res.plan.arm[-1], atol=1e-12)
     assert any(c.name == "set_gripper_position" for c in api.calls)
+    assert api.gripper_enabled  # stopped holding, not let go
+
+
+def test_pose_mode_is_refused_on_the_real_robot(tmp_path, tiny_ckpt):
+    """The controller would run its own IK on pose targets, unchecked: refused, in the config
+    and in the driver; the simulator and the dry run keep pose mode."""
+    from videodex.deploy.interface import DeployError
+
+    for backend in ("xarm+gripper", "xarm+leap"):
+        with pytest.raises(ValueError, match=r"pose is refused.*own IK.*joint"):
+            _cfg(backend=backend, arm_mode="pose")
+    api = FakeXArmAPI()
+    robot = XArmRobot(XArm(api, XArmConfig(settle_s=0.0)), XArmGripper(api))
+    with pytest.raises(DeployError, match="refused on the real xArm"):
+        robot.command_pose(np.array([0.3, 0.0, 0.3]), np.eye(3), np.array([0.5]))
+    assert "set_servo_cartesian" not in api.names()
+    res = deploy(
+        _load(tiny_ckpt, "gripper"),
+        _cfg(backend="dry-run", arm_mode="pose"),
+        tmp_path,
+        embodiment="gripper",
+    )
+    assert res.status == "done"
+
+
+def test_nan_at_connect_is_refused_before_predicting(tmp_path, tiny_ckpt):
+    class NanAtStart(FakeXArmAPI):
+        def get_servo_angle(self, *a, **kw):
+            code, q = super().get_servo_angle(*a, **kw)
+            return code, [np.nan, *q[1:]]
+
+    kin = Kinematics("leap", SafetyLimits())
+    api, _, robot, cfg = _real_leap(tmp_path, NanAtStart(q0=kin.home_q))
+    with pytest.raises(Exception, match="arm joint1: arm reading is nan"):
+        deploy(_load(tiny_ckpt, "leap"), cfg, tmp_path, embodiment="leap", robot=robot)
+    assert "set_servo_angle_j" not in api.names()
+    assert "refused" in (tmp_path / "report.md").read_text()
 
 
 def test_backend_must_match_the_checkpoint(tmp_path, tiny_ckpt):

@@ -140,3 +140,54 @@ def test_sim_robot_gripper_tracks_and_reports_physics_errors():
             robot.check()
     finally:
         env.close()
+
+
+def test_cli_refuses_a_rate_too_low_for_the_plan_and_names_one_that_works(tmp_path, tiny_ckpt):
+    goal = np.concatenate([home_wrist("leap"), hand_open("leap")])
+    goal[:3] += (0.05, -0.05, -0.05)
+    args = ["deploy", str(tiny_ckpt("leap", goal)), "--backend", "dry-run", "--yes"]
+    args += ["--no-video", "--no-plots", "--no-realtime", "--out", str(tmp_path / "run")]
+    r = CliRunner().invoke(app, [*args, "--rate-hz", "1"])
+    assert r.exit_code == 2, r.output
+    assert "StepViolation" in r.output and "at 1 Hz" in r.output and "--rate-hz >=" in r.output
+    assert '"command"' not in (tmp_path / "run" / "commands.jsonl").read_text()  # nothing sent
+    r = CliRunner().invoke(app, [*args, "--rate-hz", "50"])
+    assert r.exit_code == 0, r.output
+
+
+def test_cli_flags_of_the_safe_stop_and_pose_mode_refused_on_hardware(tmp_path):
+    r = CliRunner().invoke(app, ["deploy", "--help"])
+    assert "--clear-errors" in r.output and "--relax-on-stop" in r.output
+    r = CliRunner().invoke(
+        app, ["deploy", "x.pt", "--backend", "xarm+leap", "--arm-mode", "pose", "--yes"]
+    )
+    assert r.exit_code == 2 and "pose is refused" in r.output, r.output
+
+
+def test_cli_sigterm_mid_run_stops_reports_and_exits_143(tmp_path, tiny_ckpt):
+    import json
+    import os
+    import signal
+    import threading
+    import time
+
+    out = tmp_path / "run"
+    log = out / "commands.jsonl"
+
+    def kill_when_moving():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if log.exists() and log.read_text().count('"command"') >= 10:
+                break
+            time.sleep(0.01)
+        if callable(signal.getsignal(signal.SIGTERM)):  # never kill the test run
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=kill_when_moving, daemon=True).start()
+    args = ["deploy", str(tiny_ckpt("leap")), "--backend", "dry-run", "--yes", "--no-video"]
+    r = CliRunner().invoke(app, [*args, "--no-plots", "--duration", "4", "--out", str(out)])
+    assert r.exit_code == 143, r.output
+    assert "stopped by SIGTERM: arm stopped, hand held" in r.output
+    kinds = [json.loads(x)["kind"] for x in log.read_text().splitlines()]
+    assert kinds[-2:] == ["stop", "close"] and kinds.count("command") < 226
+    assert "stopped (SIGTERM)" in (out / "report.md").read_text()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -164,7 +165,10 @@ def test_table_collisions(kin):
 
 
 def test_runtime_monitor():
-    mon = safety.RuntimeMonitor("leap", LIMITS)
+    from videodex.deploy.watchdog import Watchdog
+
+    mon = Watchdog("leap", LIMITS)
+    mon.check = functools.partial(mon.check, now=0.0)
     cmd = np.zeros(6)
     ok = RobotState(np.zeros(6), np.zeros(16), hand_current=np.full(16, 100.0))
     mon.check(3, ok, cmd)
@@ -175,3 +179,59 @@ def test_runtime_monitor():
     lag = RobotState(np.array([0, 0, 0.3, 0, 0, 0.0]), np.zeros(16))
     with pytest.raises(safety.TrackingViolation, match="arm joint3"):
         mon.check(4, lag, cmd)
+
+
+def test_the_step_per_command_is_bounded_whatever_the_rate(kin):
+    """Servo mode does not interpolate: the same plan at 1 Hz would send 0.07 rad per command.
+    Refused, naming the rate and the duration that pass, and each of them does."""
+    import re
+
+    from videodex.deploy.planner import make_schedule
+
+    k = kin[Embodiment.LEAP]
+    a = actions(Embodiment.LEAP)
+    plan = make_plan(a, k, k.home_q, 8.0, hand_open(Embodiment.LEAP))
+    sched = make_schedule(plan, k, 50.0, 0.5, k.home_q)
+    assert sched.n_move == 401 and sched.n_ticks == 426
+    assert np.abs(np.diff(sched.arm, axis=0)).max() < LIMITS.max_arm_step
+    with pytest.raises(
+        safety.StepViolation,
+        match=r"command \d+ \(t = [\d.]+ s\): arm joint\d: moves in one command 0\.\d+ rad "
+        r"breaks the command step limit 0\.02 rad at 1 Hz; servo mode does not interpolate",
+    ) as info:
+        make_schedule(plan, k, 1.0, 0.5, k.home_q)
+    msg = str(info.value)
+    rate = int(re.search(r"--rate-hz >= (\d+)", msg).group(1))
+    duration = float(re.search(r"--duration >= ([\d.]+) s", msg).group(1))
+    assert 1 < rate <= 50 and duration > 8.0
+    make_schedule(plan, k, float(rate), 0.0, k.home_q)  # the rate it names passes
+    slow = make_plan(a, k, k.home_q, duration, hand_open(Embodiment.LEAP))
+    make_schedule(slow, k, 1.0, 0.0, k.home_q)  # so does the duration, at 1 Hz
+    q0 = k.home_q + np.array([0.03, 0, 0, 0, 0, 0])  # inside the start jump, above the step
+    with pytest.raises(safety.StepViolation, match=r"command 0 .*arm joint1.*no rate helps"):
+        make_schedule(plan, k, 50.0, 0.0, q0)
+
+
+def test_the_flange_step_is_bounded_too():
+    from videodex.deploy.planner import make_schedule
+
+    loose = dataclasses.replace(LIMITS, max_arm_step=1.0, max_flange_step=0.002)
+    k = Kinematics(Embodiment.GRIPPER, loose)
+    a = actions(Embodiment.GRIPPER)
+    plan = make_plan(a, k, k.home_q, 8.0, hand_open(Embodiment.GRIPPER))
+    with pytest.raises(safety.StepViolation, match=r"flange position: .* 0\.002 m at 10 Hz"):
+        make_schedule(plan, k, 10.0, 0.0, k.home_q)
+    make_schedule(plan, k, 50.0, 0.0, k.home_q)
+    turn = dataclasses.replace(LIMITS, max_arm_step=1.0, max_flange_rot_step=0.001)
+    k = Kinematics(Embodiment.GRIPPER, turn)
+    with pytest.raises(safety.StepViolation, match=r"flange rotation: .* 0\.001 rad at 5 Hz"):
+        make_schedule(plan, k, 5.0, 0.0, k.home_q)
+
+
+@pytest.mark.parametrize("emb", list(Embodiment))
+def test_flange_ik_round_trip(kin, emb):
+    """Pose commands in the sim / dry run solve for the flange (the LEAP's IK site is 6 cm off)."""
+    k = kin[emb]
+    q = k.home_q + np.array([0.1, -0.05, 0.08, 0.0, 0.05, -0.1])
+    pos, rot = k.flange_pose(q)
+    np.testing.assert_allclose(k.flange_ik(pos, rot, k.home_q), q, atol=1e-3)

@@ -23,15 +23,36 @@ def _arm(**kw):
 def test_connect_enters_servo_mode_in_the_documented_order():
     api, _ = _arm()
     names = api.names()
-    assert names[:6] == [
-        "connect",
-        "clean_warn",
-        "clean_error",
-        "motion_enable",
-        "set_mode",
-        "set_state",
-    ]
-    assert api.calls[4].args == (1,) and api.calls[5].args == (0,)
+    assert names[:5] == ["connect", "get_err_warn_code", "motion_enable", "set_mode", "set_state"]
+    assert api.calls[3].args == (1,) and api.calls[4].args == (0,)
+    assert "clean_error" not in names and "clean_warn" not in names  # nothing to clear
+
+
+@pytest.mark.parametrize(
+    ("codes", "shown"), [((22, 0), "Self-Collision"), ((0, 11), "warn_code 11")]
+)
+def test_pending_controller_errors_refuse_the_connection(codes, shown):
+    api = FakeXArmAPI(error_code=codes[0], warn_code=codes[1])
+    arm = XArm(api, CFG)
+    with pytest.raises(DriverError, match=rf"{shown}.*before anything was sent.*--clear-errors"):
+        arm.connect()
+    names = api.names()
+    assert "clean_error" not in names and "clean_warn" not in names  # nothing cleared quietly
+    assert "motion_enable" not in names and not api.enabled
+    assert (api.error_code, api.warn_code) == codes
+
+
+def test_clear_errors_clears_and_reports_what_it_cleared():
+    api = FakeXArmAPI(error_code=22, warn_code=11)
+    arm = XArm(api, XArmConfig(settle_s=0.0, clear_errors=True))
+    arm.connect()
+    assert (api.error_code, api.warn_code) == (0, 0) and api.state == 0
+    assert len(arm.notes) == 1
+    assert "cleared" in arm.notes[0] and "error_code 22 (Self-Collision Error)" in arm.notes[0]
+    api2 = FakeXArmAPI(warn_code=11)  # warnings allowed: connects, says so, clears nothing
+    arm2 = XArm(api2, XArmConfig(settle_s=0.0, fail_on_warning=False))
+    arm2.connect()
+    assert api2.warn_code == 11 and "ignored" in arm2.notes[0]
 
 
 def test_joint_targets_are_streamed_in_radians_and_read_back():

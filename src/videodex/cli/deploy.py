@@ -44,12 +44,30 @@ def deploy(
         Path | None,
         typer.Option(help="the real camera's calibrated pose (JSON, robot base frame)"),
     ] = None,
+    clear_errors: Annotated[
+        bool,
+        typer.Option(
+            "--clear-errors",
+            help="clear the xArm's pending error / warning codes at connect (else: refuse)",
+        ),
+    ] = False,
+    relax_on_stop: Annotated[
+        bool,
+        typer.Option(
+            "--relax-on-stop",
+            help="on any stop, relax the hand (drops what it holds) instead of holding it",
+        ),
+    ] = False,
 ) -> None:
-    """Predict a trajectory from the first image, check it, preview it, ask, execute, record."""
+    """Predict a trajectory from the first image, check it, preview it, ask, execute, record.
+
+    Any error, watchdog trip, signal (Ctrl-C, SIGTERM, SIGHUP, ...) or loss of the terminal
+    stops the arm, holds the hand (--relax-on-stop: relaxes it) and writes the report."""
     import dataclasses
 
     from videodex.deploy.executor import DeployConfig
     from videodex.deploy.executor import deploy as run_deploy
+    from videodex.deploy.guard import Interrupted
     from videodex.deploy.interface import Backend, DeployError
     from videodex.deploy.leap import LeapConfig
     from videodex.deploy.safety import SafetyLimits
@@ -76,9 +94,10 @@ def deploy(
             realtime=realtime,
             plots=not no_plots,
             limits=dataclasses.replace(SafetyLimits(), max_arm_velocity=max_arm_velocity),
-            xarm=XArmConfig(ip=xarm_ip),
+            xarm=XArmConfig(ip=xarm_ip, clear_errors=clear_errors),
             leap=LeapConfig(device=leap_port, current_limit_ma=leap_current_ma),
             extrinsics=None if extrinsics is None else str(extrinsics),
+            relax_on_stop=relax_on_stop,
         )
     except ValueError as exc:
         fail(str(exc))
@@ -87,6 +106,8 @@ def deploy(
     except (CheckpointError, OSError) as exc:
         fail(f"{ckpt}: {exc}")
     emb = "leap" if predictor.cfg.hand_dim == 16 else "gripper"
+    hand = "relaxed" if relax_on_stop else "held"
+    report = f"(report: {out / 'report.md'})"
     try:
         result = run_deploy(
             predictor,
@@ -96,10 +117,14 @@ def deploy(
             checkpoint=str(ckpt),
             say=lambda m: typer.echo(m, err=True),
         )
-    except DeployError as exc:
-        fail(f"{type(exc).__name__}: {exc} (report: {out / 'report.md'})")
+    except Interrupted as exc:  # exit 128 + the signal's number, as a shell reports it
+        typer.echo(f"{exc}: arm stopped, hand {hand} {report}", err=True)
+        raise typer.Exit(exc.exit_code) from None
     except KeyboardInterrupt:
-        fail(f"interrupted: arm stopped, hand relaxed (report: {out / 'report.md'})")
+        typer.echo(f"stopped by SIGINT: arm stopped, hand {hand} {report}", err=True)
+        raise typer.Exit(130) from None
+    except DeployError as exc:
+        fail(f"{type(exc).__name__}: {exc} {report}")
     s = result.summary
     typer.echo(
         f"{result.status}: {s.get('recorded_ticks', 0)} ticks on {b.value}; "

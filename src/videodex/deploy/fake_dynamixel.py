@@ -12,11 +12,18 @@ from the header to the last parameter). Malformed packets are recorded in `bus.p
 (`videodex.deploy.leap`), refuses unknown addresses, wrong sizes and EEPROM writes while its
 torque is on, and answers with status packets (instruction 0x55) like a real servo. Present
 position follows the goal position (first order, `tracking` per packet) while torque is on.
+
+Faults: `FakeMotor.hardware_error(bits)` (or `FakeBus.inject_hardware_error(id, bits, after)`,
+after that many packets) sets Hardware Error Status (70) as a real servo does on overload,
+overheating, etc.: the torque goes off (the Shutdown bits of the factory default), the motor
+refuses to turn it back on, and every status packet it sends carries the Alert bit (0x80).
+`FakeBus.inject_stall(seconds, after)` makes the bus answer one packet `seconds` late.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 
 from dynamixel_sdk import PortHandler
 
@@ -47,6 +54,8 @@ CONTROL_TABLE: dict[int, tuple[int, bool, bool]] = {
     leap.ADDR_PRESENT_POSITION: (4, False, False),
 }
 MODEL_XC330_M288 = 1200  # model number of the XC330-M288-T
+ERRBIT_ALERT = 0x80  # status packet error byte: a hardware error is pending
+SHUTDOWN_BITS = 0x34  # factory Shutdown (63): overload, electrical shock, overheating
 
 
 class ProtocolError(AssertionError):
@@ -144,6 +153,17 @@ class FakeMotor:
         self.set(leap.ADDR_GOAL_POSITION, position_ticks)
         self.current_ma_per_tick = 0.5  # fake load: current proportional to tracking error
 
+    def hardware_error(self, bits: int) -> None:
+        """Report a hardware fault (Hardware Error Status bits); a shutdown fault cuts the
+        torque, as the real servo does."""
+        self.set(leap.ADDR_HARDWARE_ERROR, bits)
+        if bits & SHUTDOWN_BITS:
+            self.set(leap.ADDR_TORQUE_ENABLE, 0)
+
+    @property
+    def alert(self) -> bool:
+        return bool(self.get(leap.ADDR_HARDWARE_ERROR))
+
     def get(self, address: int, signed: bool = False) -> int:
         n = CONTROL_TABLE[address][0]
         return int.from_bytes(self.regs[address : address + n], "little", signed=signed)
@@ -181,6 +201,8 @@ class FakeMotor:
             return ERR_DATA_RANGE
         if address == leap.ADDR_TORQUE_ENABLE and value not in (0, 1):
             return ERR_DATA_RANGE
+        if address == leap.ADDR_TORQUE_ENABLE and value == 1 and self.alert:
+            return 0  # a faulted servo keeps its torque off until it is rebooted
         if address == leap.ADDR_GOAL_CURRENT:
             signed = int.from_bytes(data, "little", signed=True)
             if abs(signed) > self.get(leap.ADDR_CURRENT_LIMIT):
@@ -214,10 +236,28 @@ class FakeBus:
         self.packets: list[Packet] = []
         self.protocol_errors: list[str] = []
         self.silent: set[int] = set()  # ids that stop answering (a broken cable)
+        self._faults: list[tuple[int, int, int]] = []  # (after packets, id, bits)
+        self._stall: tuple[int, float] | None = None
+        self.stalled_at: float | None = None  # time.monotonic() when an injected stall began
+
+    def inject_hardware_error(self, dxl_id: int, bits: int, after: int = 0) -> None:
+        """Motor `dxl_id` reports hardware error `bits` once `after` more packets were sent."""
+        self._faults.append((len(self.packets) + after, dxl_id, bits))
+
+    def inject_stall(self, seconds: float, after: int = 0) -> None:
+        """The answer to the packet `after` more packets from now comes `seconds` s late."""
+        self._stall = (len(self.packets) + after, seconds)
 
     def handle(self, pkt: Packet) -> bytes:
         """The status packet(s) the bus sends back for `pkt` (may be empty)."""
         self.packets.append(pkt)
+        for fault in [f for f in self._faults if len(self.packets) > f[0]]:
+            self._faults.remove(fault)
+            self.motors[fault[1]].hardware_error(fault[2])
+        if self._stall is not None and len(self.packets) > self._stall[0]:
+            seconds, self._stall = self._stall[1], None
+            self.stalled_at = time.monotonic()
+            time.sleep(seconds)
         for m in self.motors.values():
             m.step(self.tracking)
         inst, p = pkt.instruction, pkt.params
@@ -282,6 +322,8 @@ class FakeBus:
     def _status(self, dxl_id: int, error: int, data: bytes) -> bytes:
         if dxl_id in self.silent:
             return b""
+        if dxl_id in self.motors and self.motors[dxl_id].alert:
+            error |= ERRBIT_ALERT
         return make_packet(dxl_id, INST_STATUS, bytes([error]) + bytes(data))
 
     def _protocol(self, msg: str) -> bytes:

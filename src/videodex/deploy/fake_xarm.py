@@ -4,11 +4,18 @@ It keeps the controller's mode / state / enable flags as the SDK documents them:
 are refused (code 1 with an error pending, 9 when not in servo mode 1 and ready state 0), the
 joints follow `set_servo_angle_j` exactly, and `inject_error(code, after)` sets `error_code`
 after that many servo commands (as a collision or a joint-limit fault would mid-trajectory).
+`FakeXArmAPI(error_code=..., warn_code=...)` starts with codes pending from an earlier fault.
+
+`inject_feedback(kind, after, ...)` makes `get_servo_angle` lie once `after` servo commands have
+run: "nan" (NaN in `joint`, or all), "frozen" (the reading stops changing), "lag" (the reading
+is the command of `delay` commands before: a slow, dragging arm), "stall" (the next read blocks
+`seconds` s, then answers normally).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any
 
 import numpy as np
@@ -27,7 +34,9 @@ class Call:
 class FakeXArmAPI:
     """Same method names and return conventions as XArmAPI (code, or (code, value))."""
 
-    def __init__(self, q0: np.ndarray | None = None) -> None:
+    def __init__(
+        self, q0: np.ndarray | None = None, error_code: int = 0, warn_code: int = 0
+    ) -> None:
         self.calls: list[Call] = []
         self.q = np.zeros(6) if q0 is None else np.asarray(q0, float).copy()
         self.pose: list[float] | None = None
@@ -36,12 +45,30 @@ class FakeXArmAPI:
         self.mode = 0
         self.state = 4
         self.enabled = False
-        self.error_code = 0
-        self.warn_code = 0
+        self.error_code = int(error_code)
+        self.warn_code = int(warn_code)
         self.gripper_pos = 850.0
         self.gripper_enabled = False
         self.servo_commands = 0
         self._inject: tuple[int, int, str] | None = None
+        self._feedback: dict[str, Any] | None = None
+        self.history: list[np.ndarray] = []  # every joint target accepted, in order
+        self.stalled_at: float | None = None  # time.monotonic() when an injected stall began
+
+    def inject_feedback(
+        self,
+        kind: str,
+        after: int,
+        *,
+        joint: int | None = None,
+        delay: int = 10,
+        seconds: float = 2.0,
+    ) -> None:
+        """Corrupt the joint readings once `after` servo commands have run (module docstring)."""
+        if kind not in ("nan", "frozen", "lag", "stall"):
+            raise ValueError(f"inject_feedback: unknown kind {kind!r}")
+        self._feedback = {"kind": kind, "after": after, "joint": joint, "delay": delay}
+        self._feedback |= {"seconds": seconds, "frozen": None, "done": False}
 
     def inject_error(self, code: int, after: int, kind: str = "error") -> None:
         """Set error_code (or warn_code) = `code` once `after` servo commands have run."""
@@ -82,6 +109,10 @@ class FakeXArmAPI:
         self.mode = int(mode)
         return 0
 
+    def get_err_warn_code(self, show=False, lang="en"):
+        self._log("get_err_warn_code")
+        return 0, [self.error_code, self.warn_code]
+
     def set_state(self, state: int = 0) -> int:
         self._log("set_state", state)
         if state == 0 and self.error_code:
@@ -120,6 +151,7 @@ class FakeXArmAPI:
         if is_radian is not True:
             raise AssertionError("the driver must send radians (is_radian=True)")
         self.q = np.asarray(angles, float)[:6].copy()
+        self.history.append(self.q.copy())
         self._after_command()
         return 0
 
@@ -134,7 +166,29 @@ class FakeXArmAPI:
 
     def get_servo_angle(self, servo_id=None, is_radian=None, is_real=False):
         self._log("get_servo_angle", is_radian=is_radian)
-        return 0, [*self.q.tolist(), 0.0]
+        return 0, [*self._reading().tolist(), 0.0]
+
+    def _reading(self) -> np.ndarray:
+        f = self._feedback
+        if f is None or self.servo_commands < f["after"]:
+            return self.q.copy()
+        kind = f["kind"]
+        if kind == "nan":
+            q = self.q.copy()
+            q[slice(None) if f["joint"] is None else f["joint"]] = np.nan
+            return q
+        if kind == "frozen":
+            if f["frozen"] is None:
+                f["frozen"] = self.q.copy()
+            return f["frozen"].copy()
+        if kind == "lag":
+            k = max(0, len(self.history) - 1 - f["delay"])
+            return self.history[k].copy() if self.history else self.q.copy()
+        if not f["done"]:  # stall: once
+            f["done"] = True
+            self.stalled_at = time.monotonic()
+            time.sleep(f["seconds"])
+        return self.q.copy()
 
     # ------------------------------------------------------------------ gripper
     def set_gripper_mode(self, mode, **kw) -> int:

@@ -9,8 +9,9 @@ simulator, the real xArm6 + LEAP Hand / gripper and the dry-run logger are inter
     robot.command_pose(pos, rot, hand)     # or a flange pose: (3,) m, (3, 3) in the base frame
     state = robot.read()                   # RobotState: measured arm / hand
     robot.check()                          # raises DriverError on any driver error or warning
-    robot.stop()                           # stop the arm, relax the hand (always safe to call)
-    robot.close()
+    robot.stop()                           # stop the arm, hold the hand (always safe to call)
+    robot.stop(relax=True)                 # ... or relax the hand (drops what it holds)
+    robot.close()                          # release connections; the hand keeps its state
 
 Real robots run their own servo loops; `command` sends one target and returns at once, the caller
 keeps the rate (`videodex.deploy.rate.RateLimiter`). The simulator steps its physics for one tick
@@ -103,12 +104,18 @@ class Robot(abc.ABC):
         """Raise DriverError if any driver reports an error."""
 
     @abc.abstractmethod
-    def stop(self) -> None:
-        """Stop the arm where it is and relax the hand (torque off / gripper idle). Must not
-        raise on a robot that is already in error."""
+    def stop(self, relax: bool = False) -> None:
+        """Stop the arm where it is; hold the hand at its last target (torque on, current
+        limited, so a grasped object stays held), or with relax=True let it go limp (torque off
+        / gripper disabled). Must not raise on a robot that is already in error."""
+
+    @property
+    def notes(self) -> list[str]:
+        """What the drivers did that the report should say (e.g. controller errors cleared)."""
+        return []
 
     def close(self) -> None:  # noqa: B027 - optional hook, most backends hold no connection
-        """Release connections (default: nothing)."""
+        """Release connections (default: nothing); leaves the hand as `stop` left it."""
 
     def __enter__(self) -> Robot:
         return self

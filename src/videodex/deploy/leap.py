@@ -26,6 +26,18 @@ LEAP convention (the LEAP Hand API): joint angles are zero-centred radians; a mo
 the joint angle + pi, so the straight finger sits at 2048 ticks. Goal positions go out as one
 GroupSyncWrite (address 116, 4 bytes, 16 motors); position, velocity and current come back in one
 GroupSyncRead of the contiguous block 126-135 (10 bytes per motor).
+
+Hardware errors: a servo that detects overload, overheating, an electrical shock, an encoder or
+an input-voltage fault sets Hardware Error Status (70), turns its torque off, and sets the Alert
+bit (0x80) of every status packet it sends until it is rebooted. The driver reads register 70
+of every motor at connect (a pending error refuses the connection) and, in the loop, with one
+GroupSyncRead every `hardware_error_every` checks (a sync read drops the status packets' error
+bytes, so the Alert bit alone is not seen there); any Alert bit in a single-motor status packet
+is decoded the same way.
+
+Stopping: `hold()` keeps the torque on and the last goal positions, so the current-limited
+fingers keep what they grasp; `relax()` turns the torque off (the fingers go limp).
+`close()` closes the port and leaves the torque as it is.
 """
 
 from __future__ import annotations
@@ -54,6 +66,14 @@ ADDR_PRESENT_POSITION = 132
 READ_BLOCK = (ADDR_PRESENT_CURRENT, 10)  # current (2) + velocity (4) + position (4)
 
 MODE_CURRENT_BASED_POSITION = 5
+ERRBIT_ALERT = 0x80  # status packet error byte: a hardware error is pending
+HARDWARE_ERROR_BITS = {  # Hardware Error Status (70), X series
+    0: "input voltage",
+    2: "overheating",
+    3: "motor encoder",
+    4: "electrical shock",
+    5: "overload",
+}
 TICKS_PER_REV = 4096
 RAD_PER_TICK = 2 * np.pi / TICKS_PER_REV
 RAD_S_PER_VEL_UNIT = 0.229 * 2 * np.pi / 60.0
@@ -78,7 +98,9 @@ XM430_W350 = MotorModel("XM430-W350", 2.69, 3209.0)
 class LeapConfig:
     """Servo settings. current_limit_ma: Current Limit and Goal Current (mA; the LEAP API uses
     about 350 mA); kp / ki / kd: position gains (register units, LEAP API defaults); baudrate:
-    bit/s (the LEAP Hand runs at 4 Mbit/s); device: serial port."""
+    bit/s (the LEAP Hand runs at 4 Mbit/s); device: serial port; hardware_error_every: read the
+    Hardware Error Status of all motors every this many `check()` calls (5: every 0.1 s at
+    50 Hz; one extra bus transaction)."""
 
     device: str = "/dev/ttyUSB0"
     baudrate: int = 4_000_000
@@ -88,8 +110,13 @@ class LeapConfig:
     kd: int = 200
     motor: MotorModel = XC330_M288
     ids: tuple[int, ...] = LEAP_IDS
+    hardware_error_every: int = 5
 
     def __post_init__(self) -> None:
+        if self.hardware_error_every < 1:
+            raise ValueError(
+                f"LeapConfig.hardware_error_every must be >= 1, got {self.hardware_error_every}"
+            )
         if not 0 < self.current_limit_ma <= self.motor.max_current_ma:
             raise ValueError(
                 f"LeapConfig.current_limit_ma must be in (0, {self.motor.max_current_ma}] mA for "
@@ -128,6 +155,12 @@ def _le(value: int, nbytes: int) -> list[int]:
     return list(int(value & ((1 << (8 * nbytes)) - 1)).to_bytes(nbytes, "little"))
 
 
+def describe_hardware_error(bits: int) -> str:
+    """Hardware Error Status bits -> 'overload, overheating (0x24)'."""
+    names = [n for b, n in HARDWARE_ERROR_BITS.items() if bits & (1 << b)]
+    return f"{', '.join(names) or 'unknown'} ({bits:#04x})"
+
+
 @dataclasses.dataclass
 class LeapReading:
     """position (16,) rad zero-centred; velocity (16,) rad/s; current (16,) mA; t: monotonic s."""
@@ -151,17 +184,37 @@ class LeapHand:
         self.ph = dxl.PacketHandler(PROTOCOL_VERSION)
         self._writer = dxl.GroupSyncWrite(self.port, self.ph, ADDR_GOAL_POSITION, 4)
         self._reader = dxl.GroupSyncRead(self.port, self.ph, *READ_BLOCK)
+        self._hw_reader = dxl.GroupSyncRead(self.port, self.ph, ADDR_HARDWARE_ERROR, 1)
         for i in self.cfg.ids:
             self._reader.addParam(i)
+            self._hw_reader.addParam(i)
         self.connected = False
         self.torque = False
+        self.goal: np.ndarray | None = None  # the last goal positions sent (16,) rad
+        self._checks = 0
 
     # ------------------------------------------------------------------ low level
-    def _result(self, what: str, dxl_id: int, result: int, error: int) -> None:
+    def _result(
+        self, what: str, dxl_id: int, result: int, error: int, alert_ok: bool = False
+    ) -> None:
         if result != self._dxl.COMM_SUCCESS:
             raise DriverError(f"LEAP id {dxl_id}: {what}: {self.ph.getTxRxResult(result)}")
-        if error:
+        if error & ~ERRBIT_ALERT:
             raise DriverError(f"LEAP id {dxl_id}: {what}: {self.ph.getRxPacketError(error)}")
+        if error & ERRBIT_ALERT and not alert_ok:
+            try:
+                bits = self.read_register(dxl_id, ADDR_HARDWARE_ERROR, 1)
+            except DriverError:
+                bits = 0
+            raise DriverError(self._hardware_message(dxl_id, bits, what))
+
+    def _hardware_message(self, dxl_id: int, bits: int, when: str) -> str:
+        k = self.cfg.ids.index(dxl_id) if dxl_id in self.cfg.ids else dxl_id
+        return (
+            f"LEAP joint {k} (id {dxl_id}): hardware error {describe_hardware_error(bits)} "
+            f"({when}); the servo turned its torque off: remove the cause, then reboot it "
+            "(power cycle or the reboot instruction)"
+        )
 
     def write(self, dxl_id: int, address: int, nbytes: int, value: int) -> None:
         """Write one register (1, 2 or 4 bytes) of one motor and check its status packet."""
@@ -172,8 +225,23 @@ class LeapHand:
     def read_register(self, dxl_id: int, address: int, nbytes: int) -> int:
         fn = {1: self.ph.read1ByteTxRx, 2: self.ph.read2ByteTxRx, 4: self.ph.read4ByteTxRx}
         value, result, error = fn[nbytes](self.port, dxl_id, address)
-        self._result(f"read address {address}", dxl_id, result, error)
+        alert_ok = address == ADDR_HARDWARE_ERROR  # reading the error itself
+        self._result(f"read address {address}", dxl_id, result, error, alert_ok)
         return int(value)
+
+    def hardware_errors(self) -> dict[int, int]:
+        """{motor id: Hardware Error Status} of the motors that report one (one GroupSyncRead)."""
+        result = self._hw_reader.txRxPacket()
+        if result != self._dxl.COMM_SUCCESS:
+            raise DriverError(f"LEAP hardware error sync read: {self.ph.getTxRxResult(result)}")
+        out = {}
+        for i in self.cfg.ids:
+            if not self._hw_reader.isAvailable(i, ADDR_HARDWARE_ERROR, 1):
+                raise DriverError(f"LEAP id {i}: no data in the hardware error sync read")
+            bits = int(self._hw_reader.getData(i, ADDR_HARDWARE_ERROR, 1))
+            if bits:
+                out[i] = bits
+        return out
 
     def _sync_write(self, address: int, nbytes: int, values: np.ndarray) -> None:
         w = self._dxl.GroupSyncWrite(self.port, self.ph, address, nbytes)
@@ -185,8 +253,9 @@ class LeapHand:
 
     # ------------------------------------------------------------------ interface
     def connect(self) -> None:
-        """Open the port; per motor: ping, torque off, operating mode 5, current limit, gains,
-        goal current, torque on (each write checked against its status packet)."""
+        """Open the port; per motor: ping, hardware error status (a pending one refuses),
+        torque off, operating mode 5, current limit, gains, goal current; then torque on (each
+        write checked against its status packet)."""
         try:
             opened = self.port.openPort() and self.port.setBaudRate(self.cfg.baudrate)
         except OSError as exc:  # serial.SerialException is an OSError
@@ -199,7 +268,10 @@ class LeapHand:
         cur = self.cfg.current_units
         for i in self.cfg.ids:
             _, result, error = self.ph.ping(self.port, i)
-            self._result("ping", i, result, error)
+            self._result("ping", i, result, error, alert_ok=True)
+            bits = self.read_register(i, ADDR_HARDWARE_ERROR, 1)
+            if bits:
+                raise DriverError(self._hardware_message(i, bits, "at connect"))
             self.write(i, ADDR_TORQUE_ENABLE, 1, 0)
             self.write(i, ADDR_OPERATING_MODE, 1, MODE_CURRENT_BASED_POSITION)
             self.write(i, ADDR_CURRENT_LIMIT, 2, cur)
@@ -224,6 +296,7 @@ class LeapHand:
         result = self._writer.txPacket()
         if result != self._dxl.COMM_SUCCESS:
             raise DriverError(f"LEAP goal position sync write: {self.ph.getTxRxResult(result)}")
+        self.goal = q.copy()
 
     def read(self) -> LeapReading:
         """Present position, velocity and current of all 16 motors (one GroupSyncRead)."""
@@ -247,7 +320,15 @@ class LeapHand:
         )
 
     def check(self, reading: LeapReading | None = None) -> None:
-        """Raise DriverError if a motor's current exceeds the configured limit (10 % margin)."""
+        """Raise DriverError if a motor reports a hardware error (read every
+        `hardware_error_every` calls) or its current in `reading` exceeds the configured
+        limit (10 % margin)."""
+        self._checks += 1
+        if (self._checks - 1) % self.cfg.hardware_error_every == 0:
+            errors = self.hardware_errors()
+            if errors:
+                i, bits = next(iter(errors.items()))
+                raise DriverError(self._hardware_message(i, bits, "in the loop"))
         if reading is None:
             return
         over = np.abs(reading.current) > 1.1 * self.cfg.current_limit_ma
@@ -257,6 +338,16 @@ class LeapHand:
                 f"LEAP joint {k} (id {self.cfg.ids[k]}): current {reading.current[k]:.0f} mA "
                 f"above the limit {self.cfg.current_limit_ma:.0f} mA"
             )
+
+    def hold(self) -> None:
+        """Keep the torque on and re-send the last goal positions: the fingers stay where they
+        were commanded, current-limited, and keep what they grasp. Never raises."""
+        if not (self.connected and self.torque and self.goal is not None):
+            return
+        try:
+            self.command(self.goal)
+        except Exception:
+            pass  # the servos keep their last goal anyway
 
     def relax(self) -> None:
         """Torque off on every motor (the fingers go limp). Never raises."""
@@ -273,7 +364,7 @@ class LeapHand:
         self.torque = False
 
     def close(self) -> None:
+        """Close the port; the torque stays as `hold` / `relax` left it."""
         if self.connected:
-            self.relax()
             self.port.closePort()
             self.connected = False

@@ -8,6 +8,12 @@ The T steps are spread evenly over `duration` s (dt = duration / (T - 1)), as th
 executes them. IK (`videodex.sim.ik.ArmIK` on the robot's MuJoCo model, warm-started from the
 measured posture `q_start`) gives the arm joints; the flange pose of every step is kept for the
 Cartesian command mode. Every check of `videodex.deploy.safety` runs; the first violation raises.
+
+    schedule = make_schedule(plan, kin, rate_hz, settle, q_start)
+
+gives the commands exactly as the executor sends them, one per tick at `rate_hz` (the plan's
+steps linearly interpolated, as the simulator executes them, then the last one held `settle` s),
+and checks the step of every command against the per-command limits, whatever the rate.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import numpy as np
 from videodex.data.trajectory import WRIST_DIM, Embodiment
 from videodex.deploy import safety
 from videodex.deploy.interface import DeployError
+from videodex.sim.execute import control_schedule
 from videodex.sim.ik import ArmIK, pose_to_wrist, wrist_to_pose
 from videodex.sim.robot import HOME_SEED, hand_open, home_wrist
 
@@ -59,6 +66,9 @@ class Kinematics:
         self.home_q = self.ik.solve(pos, rot, HOME_SEED[emb]).q
         self.ik.rest = self.home_q
         self.flange = model.body(model.joint(names.arm_joints[-1]).bodyid[0]).id
+        fp, fr = self.flange_pose(self.home_q)
+        sp, sr = self.ik.forward(self.home_q)
+        self._site_in_flange = (fr.T @ (sp - fp), fr.T @ sr)  # the IK site, flange frame
         self.limits = limits
         self._checker: safety.CollisionChecker | None = None
 
@@ -79,6 +89,13 @@ class Kinematics:
         self.ik.forward(np.asarray(q, float))
         d = self.ik.data
         return d.xpos[self.flange].copy(), d.xmat[self.flange].reshape(3, 3).copy()
+
+    def flange_ik(self, pos: np.ndarray, rot: np.ndarray, q0: np.ndarray) -> np.ndarray:
+        """Flange pose pos (3,) m, rot (3, 3) -> arm joints (6,) rad, seeded at q0 (what a
+        controller that takes pose targets would do, for the simulator and the dry run)."""
+        p_off, r_off = self._site_in_flange
+        rot = np.asarray(rot, float)
+        return self.ik.solve(np.asarray(pos, float) + rot @ p_off, rot @ r_off, q0).q
 
 
 def make_plan(
@@ -118,3 +135,56 @@ def make_plan(
     for t, q in enumerate(res.q):
         fp[t], fr[t] = kin.flange_pose(q)
     return JointPlan(a, res.q, hand.copy(), dt, fp, fr, res.pos_err, res.rot_err)
+
+
+@dataclasses.dataclass
+class Schedule:
+    """The commands of one run: arm (n_move, 6) rad and hand (n_move, H) at rate_hz, then the
+    last one held for n_hold more ticks; flange_pos (n_move, 3) m, flange_rot (n_move, 3, 3)
+    their flange poses (base frame)."""
+
+    arm: np.ndarray
+    hand: np.ndarray
+    flange_pos: np.ndarray
+    flange_rot: np.ndarray
+    rate_hz: float
+    n_hold: int
+
+    @property
+    def n_move(self) -> int:
+        return len(self.arm)
+
+    @property
+    def n_ticks(self) -> int:
+        return self.n_move + self.n_hold
+
+    def tick(self, k: int) -> int:
+        """The row of tick k (the hold repeats the last)."""
+        return min(k, self.n_move - 1)
+
+
+def plan_speeds(plan: JointPlan) -> tuple[float, float, float]:
+    """Peak joint (rad/s), flange (m/s) and flange rotation (rad/s) speeds along the plan."""
+    dq = np.abs(np.diff(plan.arm, axis=0)).max(initial=0.0)
+    dp = np.linalg.norm(np.diff(plan.flange_pos, axis=0), axis=1).max(initial=0.0)
+    dr = safety.rotation_steps(plan.flange_rot).max(initial=0.0)
+    return dq / plan.dt, dp / plan.dt, dr / plan.dt
+
+
+def make_schedule(
+    plan: JointPlan, kin: Kinematics, rate_hz: float, settle: float, q_start: np.ndarray
+) -> Schedule:
+    """The commands at rate_hz (module docstring), from the measured arm posture q_start (6,)
+    rad; raises `safety.StepViolation` if one command moves further than the limits allow."""
+    n_move = max(2, round(plan.duration * rate_hz) + 1)
+    ctrl = control_schedule(np.concatenate([plan.arm, plan.hand], axis=1), n_move)
+    arm = ctrl[:, :6]
+    q0 = np.asarray(q_start, float).reshape(1, 6)
+    fp = np.zeros((n_move + 1, 3))
+    fr = np.zeros((n_move + 1, 3, 3))
+    for k, q in enumerate(np.concatenate([q0, arm])):
+        fp[k], fr[k] = kin.flange_pose(q)
+    safety.check_command_steps(
+        np.concatenate([q0, arm]), fp, fr, rate_hz, kin.limits, plan_speeds(plan), plan.duration
+    )
+    return Schedule(arm, ctrl[:, 6:], fp[1:], fr[1:], rate_hz, round(settle * rate_hz))

@@ -6,7 +6,8 @@ Files (written atomically into the run folder):
   lateness (K,) s behind the rate limiter's schedule;
 - recording.csv: the same, one row per tick;
 - tracking.png: commanded (dashed) vs measured arm joints and hand;
-- report.md: configuration, outcome, tracking errors and timing.
+- report.md: configuration, outcome (with why and how the robot stopped), tracking errors and
+  timing.
 """
 
 from __future__ import annotations
@@ -150,6 +151,19 @@ def write_report(out_dir: str | Path, summary: dict[str, Any]) -> Path:
     ]
     if summary.get("reason"):
         lines.append(f"- reason: {summary['reason']}")
+    stop = summary.get("stop") or {}
+    if stop:
+        sig = f" ({stop['signal']})" if stop.get("signal") else ""
+        lines.append(
+            f"- stopped{sig} after {stop.get('after_ticks', 0)} ticks: {stop.get('cause')}; "
+            f"arm: {stop.get('arm')}; hand: {stop.get('hand')}"
+        )
+        if stop.get("signals_received"):
+            lines.append(f"- signals received: {', '.join(stop['signals_received'])}")
+    if summary.get("stop_error"):
+        lines.append(f"- stopping the robot failed: {summary['stop_error']}")
+    for note in summary.get("notes") or []:
+        lines.append(f"- note: {note}")
     for key in ("ticks", "rate_hz", "duration_s", "arm_mode", "sim_success"):
         if key in summary:
             lines.append(f"- {key}: {summary[key]}")

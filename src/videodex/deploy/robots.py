@@ -1,6 +1,8 @@
 """Real and dry-run backends of the `Robot` interface.
 
-- `XArmRobot`: the xArm6 (`XArm`) carrying a LEAP Hand (`LeapHand`) or the xArm gripper.
+- `XArmRobot`: the xArm6 (`XArm`) carrying a LEAP Hand (`LeapHand`) or the xArm gripper. It
+  streams joint targets only: in pose mode the controller would run its own IK, which the
+  safety layer never saw (the checks run on our IK's joints), so `command_pose` is refused.
 - `DryRunRobot`: writes every call as one JSON line (wall-clock and monotonic timestamps) to a
   file and reports the last command as the measured state; it touches no hardware.
 """
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -37,9 +40,15 @@ class XArmRobot(Robot):
         self.hand.command(h)
 
     def command_pose(self, pos: np.ndarray, rot: np.ndarray, hand: np.ndarray) -> None:
-        _, h = check_targets(np.zeros(ARM_DOF), hand, self.hand_dim)
-        self.arm.command_pose(pos, rot)
-        self.hand.command(h)
+        raise DriverError(
+            "pose commands are refused on the real xArm: its controller would solve its own IK, "
+            "and the safety checks ran on the joints of ours; stream the checked joint targets "
+            "(arm mode joint)"
+        )
+
+    @property
+    def notes(self) -> list[str]:
+        return list(self.arm.notes)
 
     def read(self) -> RobotState:
         q = self.arm.joints()
@@ -54,13 +63,18 @@ class XArmRobot(Robot):
         if isinstance(self.hand, LeapHand):
             self.hand.check(self._last_hand_reading)
 
-    def stop(self) -> None:
+    def stop(self, relax: bool = False) -> None:
         self.arm.stop()
-        self.hand.relax()
+        if relax:
+            self.hand.relax()
+        else:
+            self.hand.hold()
 
     def close(self) -> None:
+        """Stop the arm (again: idempotent) and close the connections; the hand stays as the
+        last `stop` left it."""
         try:
-            self.stop()
+            self.arm.stop()
         finally:
             if isinstance(self.hand, LeapHand):
                 self.hand.close()
@@ -68,12 +82,19 @@ class XArmRobot(Robot):
 
 
 class DryRunRobot(Robot):
-    """Logs every call to `path` (JSONL); measured state = last command (start: `q0`, `hand0`)."""
+    """Logs every call to `path` (JSONL); measured state = last command (start: `q0`, `hand0`);
+    after a pose command, the joints of `pose_ik(pos, rot, q_now)` if given (else unchanged)."""
 
     def __init__(
-        self, path: str | Path, embodiment: Embodiment, q0: np.ndarray, hand0: np.ndarray
+        self,
+        path: str | Path,
+        embodiment: Embodiment,
+        q0: np.ndarray,
+        hand0: np.ndarray,
+        pose_ik: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
     ) -> None:
         self.embodiment = Embodiment(embodiment)
+        self.pose_ik = pose_ik
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = self.path.open("w")
@@ -102,6 +123,8 @@ class DryRunRobot(Robot):
         if p.shape != (3,) or r.shape != (3, 3):
             raise DriverError(f"dry-run command_pose: need (3,), (3, 3), got {p.shape}, {r.shape}")
         self._log("command_pose", pos=p.tolist(), rot=r.tolist(), hand=h.tolist())
+        if self.pose_ik is not None:
+            self.q = np.asarray(self.pose_ik(p, r, self.q), float)
         self.h = h
         self.n_commands += 1
 
@@ -111,9 +134,9 @@ class DryRunRobot(Robot):
     def check(self) -> None:
         pass
 
-    def stop(self) -> None:
+    def stop(self, relax: bool = False) -> None:
         if not self._f.closed:
-            self._log("stop")
+            self._log("stop", hand="relax" if relax else "hold")
 
     def close(self) -> None:
         if not self._f.closed:

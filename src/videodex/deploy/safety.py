@@ -17,10 +17,15 @@ Checks, on the joint-space plan (T steps, `dt` s apart) and the raw predicted ac
   e.g. the adapter on the flange) is a collision. Finger-finger contacts inside the hand are
   allowed (the hand is current-limited; grasps close fingers on each other).
 
-At run time `RuntimeMonitor` checks each measured state: a hand current above
-`hand_current_limit_ma` (set above the servos' own current limit, which current-based position
-control never exceeds when it works) and an arm tracking error above `max_tracking_error` abort
-the run.
+Per command (`check_command_steps`, on the commands exactly as they will be sent at the control
+rate): servo mode does not interpolate, the controller jumps to each new target in its own
+cycle, so the step between consecutive commands (and from the measured posture to the first one)
+is bounded whatever the rate: `max_arm_step` per arm joint, `max_flange_step` and
+`max_flange_rot_step` for the flange pose. A plan that breaks it is refused with the rate (and
+the duration) that would pass.
+
+At run time `videodex.deploy.watchdog.Watchdog` checks each measured state and the loop's timing
+against the limits below and raises the typed violations of this module.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ import mujoco
 import numpy as np
 
 from videodex.data.trajectory import WRIST_DIM, Embodiment
-from videodex.deploy.interface import DeployError, RobotState
+from videodex.deploy.interface import DeployError
 from videodex.robots.gripper import MAX_GAP
 from videodex.robots.leap_hand import FINGERS
 from videodex.sim.execute import WRIST_HIGH, WRIST_LOW
@@ -104,6 +109,40 @@ class TrackingViolation(SafetyViolation):
     kind = "tracking error"
 
 
+class StaleFeedbackViolation(SafetyViolation):
+    kind = "stale feedback"
+
+
+class LoopLateViolation(SafetyViolation):
+    kind = "loop lateness"
+
+
+class NonFiniteFeedback(SafetyViolation):
+    """A measured value that is NaN or infinite (value: the reading)."""
+
+    kind = "finite feedback"
+
+    def __init__(self, step: int, joint: str, value: float, what: str = "reading") -> None:
+        self.step, self.joint, self.value, self.limit, self.unit = step, joint, value, np.nan, ""
+        DeployError.__init__(self, f"step {step}: {joint}: {what} is {value}: non-finite feedback")
+
+
+class StepViolation(SafetyViolation):
+    """One command moves further than the per-command limit at the control rate. step: the
+    command's index (0: from the measured posture to the first command); hint: what would pass."""
+
+    kind = "command step"
+
+    def __init__(self, step, joint, value, limit, unit, what, rate_hz: float, hint: str) -> None:
+        self.step, self.joint, self.value, self.limit, self.unit = step, joint, value, limit, unit
+        self.rate_hz, self.hint = rate_hz, hint
+        DeployError.__init__(
+            self,
+            f"command {step} (t = {step / rate_hz:.2f} s): {joint}: {what} {value:.4g} {unit} "
+            f"breaks the {self.kind} limit {limit:.4g} {unit} at {rate_hz:g} Hz; {hint}",
+        )
+
+
 @dataclasses.dataclass(frozen=True)
 class SafetyLimits:
     """Limits (units in the names). Velocity / acceleration / jerk limits apply per arm joint."""
@@ -121,6 +160,14 @@ class SafetyLimits:
     max_start_jump: float = 0.05  # rad, measured arm posture -> first planned step
     hand_current_limit_ma: float = 500.0  # mA, LEAP abort level (above the servo's own limit)
     max_tracking_error: float = 0.25  # rad, |measured - commanded| of an arm joint at run time
+    # per command, whatever the rate (servo mode does not interpolate between commands)
+    max_arm_step: float = 0.02  # rad per arm joint (1 rad/s at 50 Hz)
+    max_flange_step: float = 0.01  # m of flange position (0.5 m/s at 50 Hz)
+    max_flange_rot_step: float = 0.04  # rad of flange rotation
+    # run-time watchdog (videodex.deploy.watchdog)
+    feedback_timeout_s: float = 0.1  # s the arm reading may stay bit-identical while ...
+    stale_motion: float = 0.01  # rad ... the commands move by more than this
+    max_loop_lateness_s: float = 0.1  # s a paced tick may run past its deadline
     check_collisions: bool = True
 
     def __post_init__(self) -> None:
@@ -339,33 +386,55 @@ def _copy_model(m: mujoco.MjModel) -> mujoco.MjModel:
     return copy.deepcopy(m)
 
 
-class RuntimeMonitor:
-    """Checks every measured state against the commands (abort with a SafetyViolation)."""
+def rotation_steps(rot: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations -> (N - 1,) rad, the angle of each one relative to the one before."""
+    r = np.asarray(rot, float)
+    cos = (np.einsum("nij,nij->n", r[:-1], r[1:]) - 1.0) / 2.0  # trace(R_k^T R_k+1)
+    return np.arccos(np.clip(cos, -1.0, 1.0))
 
-    def __init__(self, embodiment: Embodiment, limits: SafetyLimits) -> None:
-        self.embodiment, self.limits = Embodiment(embodiment), limits
 
-    def check(self, step: int, state: RobotState, arm_cmd: np.ndarray) -> None:
-        err = np.abs(np.asarray(state.arm_q, float) - np.asarray(arm_cmd, float))
-        if np.any(err > self.limits.max_tracking_error):
-            c = int(np.argmax(err))
-            raise TrackingViolation(
-                step,
-                ARM_JOINTS[c],
-                err[c],
-                self.limits.max_tracking_error,
-                "rad",
-                "|measured - commanded|",
-            )
-        if state.hand_current is not None:
-            cur = np.abs(np.asarray(state.hand_current, float))
-            if np.any(cur > self.limits.hand_current_limit_ma):
-                c = int(np.argmax(cur))
-                raise HandCurrentViolation(
-                    step,
-                    hand_joint_names(self.embodiment)[c],
-                    cur[c],
-                    self.limits.hand_current_limit_ma,
-                    "mA",
-                    "current",
-                )
+def check_command_steps(
+    arm: np.ndarray,
+    flange_pos: np.ndarray,
+    flange_rot: np.ndarray,
+    rate_hz: float,
+    limits: SafetyLimits,
+    plan_speed: tuple[float, float, float],
+    duration: float,
+) -> None:
+    """The step of every command, as sent at `rate_hz`: arm (N + 1, 6) rad, flange_pos (N + 1, 3)
+    m, flange_rot (N + 1, 3, 3): row 0 the measured posture (and its flange pose), rows 1.. the N
+    commands. Bounds |step| per arm joint by `max_arm_step`, the flange's by `max_flange_step`
+    and `max_flange_rot_step`. plan_speed: the plan's peak joint (rad/s), flange (m/s) and
+    flange rotation (rad/s) speeds, duration: s of its motion; they give the rate (and the
+    duration) that would pass, for the message of the StepViolation raised."""
+    dq = np.abs(np.diff(np.asarray(arm, float), axis=0))
+    dp = np.linalg.norm(np.diff(np.asarray(flange_pos, float), axis=0), axis=1)
+    dr = rotation_steps(flange_rot)
+    lim = limits.max_arm_step, limits.max_flange_step, limits.max_flange_rot_step
+    bad = np.flatnonzero(np.any(dq > lim[0], axis=1) | (dp > lim[1]) | (dr > lim[2]))
+    if not len(bad):
+        return
+    k = int(bad[0])
+    if np.any(dq[k] > lim[0]):
+        c = int(np.argmax(dq[k]))
+        joint, value, limit, unit = ARM_JOINTS[c], dq[k, c], lim[0], "rad"
+    elif dp[k] > lim[1]:
+        joint, value, limit, unit = "flange position", dp[k], lim[1], "m"
+    else:
+        joint, value, limit, unit = "flange rotation", dr[k], lim[2], "rad"
+    if k == 0:
+        hint = "the first command is that far from the measured posture: no rate helps"
+    else:
+        # a command spans duration / round(duration * rate) s of the plan, at most the plan's
+        # peak speed v for that long: rate >= v / limit + 0.5 / duration passes (rounding)
+        need = max(v / m for v, m in zip(plan_speed, lim, strict=True))
+        rate = int(np.ceil(need + 0.5 / duration))
+        slow = (need * duration + 0.5) / rate_hz  # s: the same motion, slower, at this rate
+        hint = "servo mode does not interpolate between commands: "
+        if rate <= 1000:
+            hint += f"run at --rate-hz >= {rate} or slow the plan to "
+        else:
+            hint += "the rate cannot go above 1000 Hz: slow the plan to "
+        hint += f"--duration >= {np.ceil(slow * 10) / 10:g} s"
+    raise StepViolation(k, joint, value, limit, unit, "moves in one command", rate_hz, hint)

@@ -2,8 +2,9 @@
 
 Each `command` sets the arm and hand actuator targets and steps the physics for one control tick
 (1 / rate_hz s), so a deployment runs in the simulator at the same rate and with the same
-commands it would send to the real robot. `stop()` holds the arm where it is and relaxes the
-hand (its targets follow its present position, so it pushes no more). MuJoCo's warning
+commands it would send to the real robot. `stop()` holds the arm where it is and the hand at its
+last targets; `stop(relax=True)` relaxes the hand instead (its targets follow its present
+position, so it pushes no more). MuJoCo's warning
 counters of instability (bad qacc / qvel / qpos) and contact / constraint overflow are the
 driver errors.
 """
@@ -42,9 +43,10 @@ def make_sim_env(
 
 
 class SimRobot(Robot):
-    """`env` must be reset; rate_hz: control ticks per simulated second."""
+    """`env` must be reset; rate_hz: control ticks per simulated second; pose_ik(pos, rot, q0)
+    -> q: the IK of flange poses for `command_pose` (default: the env's IK of its wrist site)."""
 
-    def __init__(self, env: SimEnv, rate_hz: float) -> None:
+    def __init__(self, env: SimEnv, rate_hz: float, pose_ik=None) -> None:
         if env.episode is None:
             raise DriverError("SimRobot: reset the SimEnv first")
         self.env = env
@@ -54,6 +56,7 @@ class SimRobot(Robot):
         self.hand_qadr = np.array([m.joint(j).qposadr[0] for j in env.names.hand_joints])
         self.hand_dadr = np.array([m.joint(j).dofadr[0] for j in env.names.hand_joints])
         self.frames_cb = None  # optional callable(data) after every tick (video recording)
+        self.pose_ik = pose_ik
 
     def connect(self) -> None:
         for st in self.env.data.warning:
@@ -75,8 +78,11 @@ class SimRobot(Robot):
 
     def command_pose(self, pos: np.ndarray, rot: np.ndarray, hand: np.ndarray) -> None:
         q_now = self.env.data.qpos[self.env.arm_qadr].copy()
-        res = self.env.ik.solve(np.asarray(pos, float), np.asarray(rot, float), q_now)
-        self.command(res.q, hand)
+        pos, rot = np.asarray(pos, float), np.asarray(rot, float)
+        if self.pose_ik is not None:
+            self.command(self.pose_ik(pos, rot, q_now), hand)
+        else:
+            self.command(self.env.ik.solve(pos, rot, q_now).q, hand)
 
     def _hand_position(self) -> np.ndarray:
         q = self.env.data.qpos[self.hand_qadr]
@@ -100,9 +106,11 @@ class SimRobot(Robot):
         if fired:
             raise DriverError(f"simulator warnings: {fired}")
 
-    def stop(self) -> None:
+    def stop(self, relax: bool = False) -> None:
         d = self.env.data
         d.ctrl[self.env.arm_act] = d.qpos[self.env.arm_qadr]
+        if not relax:
+            return  # the hand keeps its last targets
         if self.embodiment is Embodiment.LEAP:
             d.ctrl[self.env.hand_act] = d.qpos[self.hand_qadr]
         else:

@@ -1,8 +1,14 @@
 """xArm6 arm and xArm gripper drivers on xarm-python-sdk (`xarm.wrapper.XArmAPI`).
 
-Servo streaming, as the SDK documents it: after `clean_warn()`, `clean_error()`,
-`motion_enable(True)`, `set_mode(1)` (servo motion mode) and `set_state(0)` (ready), the
-controller executes the latest `set_servo_angle_j(angles)` (joint targets) or
+Connecting: the controller's pending error and warning codes are read first
+(`get_err_warn_code()`). A pending code means something went wrong before (a collision, a joint
+limit, a power fault): it is reported and the connection refused, unless the configuration says
+`clear_errors` (`--clear-errors`), in which case they are cleared with `clean_warn()` /
+`clean_error()` and what was cleared is kept in `notes` for the report.
+
+Servo streaming, as the SDK documents it: after `motion_enable(True)`, `set_mode(1)` (servo
+motion mode) and `set_state(0)` (ready), the controller executes the latest
+`set_servo_angle_j(angles)` (joint targets) or
 `set_servo_cartesian([x, y, z, roll, pitch, yaw])` (mm and rad, TCP in the base frame) sent at a
 fixed rate; it does not plan, so the caller must send small, smooth steps (the safety layer
 checks velocity and acceleration before anything moves). `error_code` / `warn_code` are read back
@@ -17,6 +23,7 @@ The gripper: `set_gripper_mode(0)` (position), `set_gripper_enable(True)`, then
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 
 import numpy as np
@@ -27,14 +34,38 @@ GRIPPER_OPEN_PULSE = 850.0  # xArm gripper: 850 fully open, 0 closed
 STATE_READY, STATE_STOP = 0, 4
 MODE_POSITION, MODE_SERVO = 0, 1
 
+log = logging.getLogger(__name__)
+
+
+def describe_codes(error_code: int, warn_code: int) -> str:
+    """'error_code 22 (Self-Collision Error), warn_code 0', with the SDK's titles where known."""
+
+    def title(cls_name: str, code: int) -> str:
+        if not code:
+            return ""
+        try:
+            from xarm.core.config import x_code
+
+            return f" ({getattr(x_code, cls_name)(code, status=0).title['en']})"
+        except Exception:
+            return ""
+
+    return (
+        f"error_code {error_code}{title('ControllerError', error_code)}, "
+        f"warn_code {warn_code}{title('ControllerWarn', warn_code)}"
+    )
+
 
 @dataclasses.dataclass(frozen=True)
 class XArmConfig:
     """ip: controller address; fail_on_warning: treat a non-zero warn_code as an error;
-    settle_s: pause after set_state(0) for the controller to become ready."""
+    clear_errors: clear the controller's pending error / warning codes at connect (else they
+    refuse the connection); settle_s: pause after set_state(0) for the controller to become
+    ready."""
 
     ip: str = "192.168.1.185"
     fail_on_warning: bool = True
+    clear_errors: bool = False
     settle_s: float = 0.5
     gripper_speed: float = 3000.0  # r/min, the SDK's unit
     gripper_deadband: float = 5.0  # pulses: smaller changes are not re-sent
@@ -77,6 +108,7 @@ class XArm:
         self.cfg = config or XArmConfig()
         self.api = api if api is not None else make_api(self.cfg)
         self.enabled = False
+        self.notes: list[str] = []
 
     def _code(self, what: str, code) -> None:
         code = code[0] if isinstance(code, tuple | list) else code
@@ -86,13 +118,38 @@ class XArm:
                 f"(error_code {self.api.error_code}, warn_code {self.api.warn_code})"
             )
 
+    def pending_codes(self) -> tuple[int, int]:
+        """(error_code, warn_code) as the controller reports them now."""
+        if hasattr(self.api, "get_err_warn_code"):
+            ret = self.api.get_err_warn_code()
+            code, codes = (ret[0], ret[1]) if isinstance(ret, tuple | list) else (ret, None)
+            self._code("get_err_warn_code", code)
+            if codes is not None:
+                return int(codes[0] or 0), int(codes[1] or 0)
+        return int(self.api.error_code or 0), int(self.api.warn_code or 0)
+
     def connect(self) -> None:
-        """Connect, clear warnings and errors, enable motion, servo mode, ready state."""
+        """Connect; refuse on a pending error or warning (or clear it if configured); enable
+        motion, servo mode, ready state."""
         self.api.connect()
         if not self.api.connected:
             raise DriverError(f"xArm: cannot connect to {self.cfg.ip}")
-        self._code("clean_warn", self.api.clean_warn())
-        self._code("clean_error", self.api.clean_error())
+        err, warn = self.pending_codes()
+        if err or warn:
+            what = describe_codes(err, warn)
+            if self.cfg.clear_errors:
+                self._code("clean_warn", self.api.clean_warn())
+                self._code("clean_error", self.api.clean_error())
+                self.notes.append(f"xArm: cleared at connect (--clear-errors): {what}")
+            elif err or self.cfg.fail_on_warning:
+                raise DriverError(
+                    f"xArm at {self.cfg.ip}: the controller reports {what} before anything was "
+                    "sent; find its cause, then clear it on the controller, or pass "
+                    "--clear-errors to clear it at connect"
+                )
+            else:
+                self.notes.append(f"xArm: pending at connect, ignored (warnings allowed): {what}")
+            log.warning(self.notes[-1])
         self._code("motion_enable", self.api.motion_enable(enable=True))
         self._code("set_mode(1)", self.api.set_mode(MODE_SERVO))
         self._code("set_state(0)", self.api.set_state(STATE_READY))
@@ -184,7 +241,12 @@ class XArmGripper:
         self._code("get_gripper_position", code)
         return np.array([float(pos) / GRIPPER_OPEN_PULSE])
 
+    def hold(self) -> None:
+        """Keep the gripper where it was commanded: it stays enabled in position mode, so it
+        keeps its last target (and what it grips). Never raises."""
+
     def relax(self) -> None:
+        """Disable the gripper (it lets go). Never raises."""
         try:
             self.api.set_gripper_enable(False)
         except Exception:
