@@ -19,8 +19,12 @@ has no column for (task, embodiment, source, initial_state, provenance, image sh
 an extra JSON string column `videodex_meta` of meta/episodes, which lerobot's loader carries
 along untouched; info.json keeps exactly lerobot's keys.
 
-Modules: `lerobot_format` (layout, schemas, meta readers), `lerobot_stats` (lerobot's stats),
-`lerobot_video` (mp4 via PyAV), `lerobot_export` (the writer), `lerobot_import` (the reader).
+Foreign datasets of any layout come in through a column mapping (`lerobot_import`);
+`append_lerobot` puts them into a videodex dataset, checking every episode before it writes one.
+
+Modules: `lerobot_format` (layout, schemas, meta readers, column mappings), `lerobot_stats`
+(lerobot's stats), `lerobot_video` (mp4 via PyAV), `lerobot_export` (the writer),
+`lerobot_import` (the reader).
 """
 
 from __future__ import annotations
@@ -37,10 +41,15 @@ import numpy as np
 
 from videodex.data import lerobot_format as fmt
 from videodex.data.lerobot_export import DEFAULT_CAMERA_KEY, LeRobotWriter, action_names
-from videodex.data.lerobot_format import LeRobotError, LeRobotExportError, LeRobotFormatError
-from videodex.data.lerobot_import import import_lerobot, iter_lerobot
+from videodex.data.lerobot_format import (
+    LeRobotError,
+    LeRobotExportError,
+    LeRobotFormatError,
+    MappingError,
+)
+from videodex.data.lerobot_import import MappingSpec, import_lerobot, iter_lerobot
 from videodex.data.lerobot_video import preferred_codec
-from videodex.data.trajectory import Embodiment, Trajectory
+from videodex.data.trajectory import Embodiment, Task, Trajectory
 
 __all__ = [
     "DEFAULT_CAMERA_KEY",
@@ -48,7 +57,10 @@ __all__ = [
     "LeRobotExportError",
     "LeRobotExportSummary",
     "LeRobotFormatError",
+    "LeRobotImportSummary",
+    "MappingError",
     "action_names",
+    "append_lerobot",
     "export_lerobot",
     "import_lerobot",
     "iter_lerobot",
@@ -174,3 +186,72 @@ def _replace_dir(src: Path, dst: Path) -> None:
             shutil.rmtree(old)
         else:
             old.unlink()
+
+
+@dataclasses.dataclass(frozen=True)
+class LeRobotImportSummary:
+    """What `append_lerobot` did: episodes added, episodes already in the dataset (skipped)."""
+
+    dataset: Path
+    added: int
+    skipped: int
+    embodiment: Embodiment | None
+
+
+def append_lerobot(
+    in_dir: Path,
+    dataset: Path,
+    *,
+    embodiment: Embodiment | None = None,
+    task: Task | None = None,
+    camera_key: str | None = None,
+    mapping: MappingSpec | None = None,
+) -> LeRobotImportSummary:
+    """Append the episodes of a LeRobotDataset v3.0 folder to a videodex dataset (created if
+    missing), each resampled to the 200-step Trajectory; ids already there are skipped, so a
+    re-run is a no-op.
+
+    Nothing is written unless every episode imports: a first pass reads and checks them all
+    (mapping, values, images, tasks, one schema that fits the dataset's) and writes nothing;
+    the second appends through the store, whose shards are each published atomically.
+
+    Raises:
+        LeRobotError: a folder, mapping or episode that does not import (nothing written);
+        DatasetError: a dataset folder in the way or of another schema (nothing written).
+    """
+    from videodex.data.store import DatasetError, TrajectoryStore
+
+    dataset = Path(dataset)
+    info = None
+    if (dataset / "dataset.json").exists():
+        info = TrajectoryStore(dataset).info
+    opts = {"embodiment": embodiment, "task": task, "camera_key": camera_key, "mapping": mapping}
+    seen: set[str] = set()
+    schema = None if info is None else (info.embodiment, info.n_steps, tuple(info.image_shape))
+    for i, traj in enumerate(iter_lerobot(in_dir, **opts)):  # pass 1: check, write nothing
+        eid = _episode_id(traj, in_dir, i)
+        if eid in seen:
+            raise LeRobotFormatError(f"{in_dir}: episode id {eid!r} occurs twice")
+        seen.add(eid)
+        got = (traj.embodiment, traj.n_steps, tuple(traj.image.shape))
+        if schema is None:
+            schema = got
+        elif got != schema:
+            raise DatasetError(
+                f"{dataset}: episode {eid!r} of {in_dir} is {got[0].value}, {got[1]} steps, "
+                f"image {got[2]}; the dataset holds {schema[0].value}, {schema[1]}, {schema[2]}"
+            )
+    added = skipped = 0
+    with TrajectoryStore(dataset, create=True) as store:  # pass 2: append
+        for i, traj in enumerate(iter_lerobot(in_dir, **opts)):
+            eid = _episode_id(traj, in_dir, i)
+            if store.has(eid):
+                skipped += 1
+                continue
+            store.append(traj, eid)
+            added += 1
+    return LeRobotImportSummary(dataset, added, skipped, None if schema is None else schema[0])
+
+
+def _episode_id(traj: Trajectory, in_dir: Path, i: int) -> str:
+    return traj.provenance.get("episode_id") or f"lerobot-{Path(in_dir).name}-{i:06d}"
