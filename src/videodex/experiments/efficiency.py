@@ -31,7 +31,7 @@ from videodex.data.trajectory import Task
 from videodex.experiments.cache import StageCache
 from videodex.experiments.cells import Context, evaluate_policy
 from videodex.experiments.recipe import ConfigError, Recipe, Scale
-from videodex.experiments.report import figure_png
+from videodex.experiments.report import figure_png, say
 from videodex.geometry.workspace import WristAnchor
 from videodex.policy.config import Method
 from videodex.robots.cameras import PolicyCamera
@@ -148,7 +148,7 @@ def run_efficiency(
                 p = Point(label, task.value, count)
                 points.append(p)
                 r = dataclasses.replace(recipe, robot_demos=count)
-                log.warning("efficiency | %s | %s | %d demos", label, task.value, count)
+                say(f"efficiency | {label} | {task.value} | {count} demos")
                 try:
                     for seed in scale.seeds:
                         res = evaluate_policy(ctx, r, task, seed, SPLIT, videos=0)

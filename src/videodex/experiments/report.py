@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -158,3 +159,11 @@ def write_table(
         text = text.rstrip("\n") + "\n\n" + "\n".join(extra) + "\n"
     atomic_write_text(path, text)
     return path
+
+
+def say(text: str) -> None:
+    """A progress line on stderr, between the stages' progress bars: where a long job is (not
+    a warning, so logging's WARNING level stays for faults)."""
+    from tqdm import tqdm
+
+    tqdm.write(f">> {text}", file=sys.stderr)

@@ -88,7 +88,7 @@ def run_table(
                 if recipe is None:
                     rec.skipped = f"needs a local `{row.needs_file}` checkpoint (--weights)"
                     continue
-                log.warning("%s | %s | %s %s", table.name, row.label, task.value, split)
+                report.say(f"{table.name} | {row.label} | {task.value} {split}")
                 try:
                     rec.result = run_cell(ctx, recipe, task, split).to_dict()
                 except KeyboardInterrupt:
