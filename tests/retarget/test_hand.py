@@ -68,7 +68,7 @@ def test_pinch_is_kept_on_the_robot() -> None:
     hands = hand_prior.sample_hands(400, np.random.default_rng(3), pinch_share=0.5)
     d_h = np.linalg.norm(hands[:, 4] - hands[:, 8], axis=-1)
     pinch = hands[d_h < 0.02][:30]
-    q = hand.retarget_sequence(pinch)
+    q = hand.retarget_sequence(pinch, temporal="none")  # unrelated hands, not a clip
     tips = leap_hand.fingertips(q)
     d_r = np.linalg.norm(tips[:, 3] - tips[:, 0], axis=-1)  # thumb - index
     d_target = np.linalg.norm(pinch[:, 4] - pinch[:, 8], axis=-1) / 0.62

@@ -11,7 +11,9 @@ from scipy.spatial.transform import Rotation
 from videodex.retarget import hand, hand_energy, hand_prior, hand_solver
 from videodex.robots import leap_hand
 
-EXACT = hand_energy.EnergyConfig(reg_weight=0.0, coupling_weight=0.0, smooth_weight=0.0)
+EXACT = hand_energy.EnergyConfig(
+    reg_weight=0.0, coupling_weight=0.0, smooth_weight=0.0, accel_weight=0.0
+)
 
 
 def _camera_keypoints(q: np.ndarray, cfg: hand_energy.EnergyConfig, seed: int) -> np.ndarray:

@@ -5,6 +5,9 @@ Input: a (T, 21, 3) .npy of 3-D hand keypoints (MediaPipe order, any camera-like
 hand-track .npz from `videodex detect` (its `keypoints_3d`, `valid`, `side` and `fps`). Frames
 without a usable hand are filled by interpolation and counted in the summary. Output: Q.npy,
 (T, 16) float32 rad for the LEAP Hand or (T, 1) float32 opening in [0, 1] for the gripper.
+The LEAP joints are smoothed over the clip by default (`temporal="clip"`, see `hand`);
+`temporal="causal"` gives what a live stream would (frame by frame, causal filter `filter`),
+`"none"` solves every frame on its own.
 
 `--render`: the human keypoints (hand frame, seen from the palm side) beside a MuJoCo render of
 the robot at the retargeted pose: a .png shows one frame (the middle one unless `frame` is
@@ -60,13 +63,29 @@ def run_retarget_hand(
     side: HandSide | str | None = None,
     network: str | Path | None = None,
     frame: int | None = None,
+    temporal: hand.Temporal | str = hand.Temporal.CLIP,
+    filter: hand.FilterKind | str | None = None,
 ) -> dict[str, Any]:
     """Retarget a keypoint file and write Q.npy (and the render). Returns a summary dict:
-    frames, valid_frames, filled_frames, mean_energy_m2 (LEAP), out, render."""
+    frames, valid_frames, filled_frames, mean_energy_m2 (LEAP), smoothness_rad_per_frame2
+    (LEAP: mean |second difference| of q), temporal, out, render.
+
+    filter: a causal filter kind on q (`hand.FilterKind`) at the track's fps, or None (none,
+    except for temporal="causal": One-Euro)."""
     kp, track_side, fps = load_keypoints(keypoints_path)
     robot = Embodiment(robot)
+    filt = None if filter is None else hand.CausalFilterConfig(kind=filter, fps=fps)
+    if filt is None and hand.Temporal(temporal) is hand.Temporal.CAUSAL:
+        filt = hand.CausalFilterConfig(fps=fps)
     res = hand.retarget(
-        kp, robot, method, side=side or track_side, network=network, invalid="interpolate"
+        kp,
+        robot,
+        method,
+        side=side or track_side,
+        network=network,
+        invalid="interpolate",
+        temporal=temporal,
+        filter=filt,
     )
     out = Path(out)
     if out.suffix != ".npy":
@@ -83,6 +102,9 @@ def run_retarget_hand(
     }
     if robot is Embodiment.LEAP:
         summary["mean_energy_m2"] = float(np.nanmean(res.energy))
+        d2 = np.abs(np.diff(res.q, 2, axis=0))
+        summary["smoothness_rad_per_frame2"] = float(d2.mean()) if d2.size else 0.0
+        summary["temporal"] = hand.Temporal(temporal).value
     if render is not None:
         canon = human_hand.canonicalize(kp, side or track_side)
         summary["render"] = str(render_retarget(canon.points, res.q, robot, render, fps, frame))

@@ -17,8 +17,12 @@ Per frame, with r_i = v_i^h - c_i v_i^r(q):
     w_i = 1 + (pinch_weight - 1) * sigmoid((pinch_distance - |v_i^h|) / pinch_width) for i = 4..6,
           w_i = 1 otherwise                                             (DexPilot-style pinching)
 
-and over a clip the temporal term lam_smooth sum_t |q_t - q_{t-1}|^2 is added. Joint limits are
-hard bounds (handled by the solver / the network's output squashing, not by the energy).
+and over a clip the temporal term (`temporal_energy`)
+
+    E_temp(q_1..T) = lam_v sum_t |q_t - q_{t-1}|^2 + lam_a sum_t |q_{t+1} - 2 q_t + q_{t-1}|^2
+
+is added (velocity and acceleration penalties). Joint limits are hard bounds (handled by the
+solver / the network's output squashing, not by the energy).
 
 Defaults and why:
     c_i = 0.62 for all 10 vectors: the human (reference hand) finger length MCP -> tip, mean over
@@ -39,8 +43,18 @@ Defaults and why:
         exactly reachable targets they move tips by well under 1 mm in most poses (1 mm of
         residual ~ 4e-7 m^2); stronger priors (2e-5 / 2e-4) gave smoother real-data poses but
         cost the FK round trip several mm on arbitrary (non-human-like) robot poses.
-    lam_smooth = 5e-5 m^2/rad^2: a 0.1 rad step of one joint costs as much as about 0.7 mm of
-        residual on one vector: it removes jitter but not real motion.
+    lam_a = 0.6 m^2/rad^2 (second differences, per frame^2), lam_v = 1e-3 (first differences,
+        per frame): the clip solution is a smoothing spline through the per-frame optima. Per
+        joint the acceleration term is a 4th-order low-pass of cutoff (k / lam_a)^(1/4)
+        rad/frame, k the data stiffness (median diagonal of the frame's Gauss-Newton matrix on
+        the real hand video: 0.01 m^2/rad^2), i.e. 0.36 rad/frame = 1.7 Hz at 30 fps, below
+        MediaPipe's jitter and above most finger motion; flat (redundant) directions, with
+        k ~ lam_reg, are held still. It does not penalise constant-velocity motion; lam_v only
+        damps slow drift along those flat directions. lam_a is the weakest value whose mean
+        |d^2 q| on the real hand video is below dex-retargeting's (benchmarks/retarget_hand.py
+        prints both, and what it costs in following the jittering raw keypoints); the old
+        lam_v = 5e-5 alone left q 20x rougher. Frames come in time order; frames around a
+        dropped (invalid) frame are smoothed as neighbours.
 """
 
 from __future__ import annotations
@@ -100,7 +114,8 @@ class EnergyConfig:
     reg_weight: float = 5e-6
     coupling_weight: float = 2e-5
     coupling_ratio: float = 0.7
-    smooth_weight: float = 5e-5
+    smooth_weight: float = 1e-3  # lam_v: first differences (m^2/rad^2 per frame)
+    accel_weight: float = 0.6  # lam_a: second differences (m^2/rad^2 per frame^2)
     rest_q: tuple[float, ...] = tuple(REST_Q.tolist())
 
     def __post_init__(self) -> None:
@@ -116,7 +131,14 @@ class EnergyConfig:
         for name in ("pinch_weight",):
             if getattr(self, name) < 1:
                 raise EnergyConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("pinch_distance", "reg_weight", "coupling_weight", "smooth_weight"):
+        nonneg = (
+            "pinch_distance",
+            "reg_weight",
+            "coupling_weight",
+            "smooth_weight",
+            "accel_weight",
+        )
+        for name in nonneg:
             if getattr(self, name) < 0:
                 raise EnergyConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -192,15 +214,60 @@ def posture_prior(q: Tensor, cfg: EnergyConfig) -> Tensor:
     return e + cfg.coupling_weight * ((dip - cfg.coupling_ratio * pip) ** 2).sum(-1)
 
 
+def temporal_energy(q: np.ndarray | Tensor, cfg: EnergyConfig) -> np.ndarray | Tensor:
+    """The temporal term of a clip (module docstring; defaults there): q (T, 16) rad -> m^2.
+
+    lam_v sum_t |q_t - q_{t-1}|^2 + lam_a sum_t |q_{t+1} - 2 q_t + q_{t-1}|^2. Torch in -> torch
+    out (differentiable); numpy in -> float."""
+    is_t = isinstance(q, Tensor)
+    qt = q if is_t else torch.as_tensor(np.array(q, dtype=np.float64))
+    d1 = qt[1:] - qt[:-1]
+    e = cfg.smooth_weight * (d1 * d1).sum()
+    if cfg.accel_weight > 0 and qt.shape[0] > 2:
+        d2 = d1[1:] - d1[:-1]
+        e = e + cfg.accel_weight * (d2 * d2).sum()
+    return e if is_t else float(e)
+
+
+def temporal_band(n: int, cfg: EnergyConfig) -> np.ndarray:
+    """The (half) Hessian of `temporal_energy` over n frames, per joint: the symmetric
+    pentadiagonal n x n matrix K = lam_v D1^T D1 + lam_a D2^T D2 (D1, D2: first and second
+    difference operators), as its lags: band[k, t] = K[t, t + k] for k = 0, 1, 2 (zero past the
+    end). The same K acts on every joint: the half gradient of the term is K q."""
+    band = np.zeros((3, n))
+    if n > 1:
+        np.add.at(band[0], np.arange(n - 1), cfg.smooth_weight)
+        np.add.at(band[0], np.arange(1, n), cfg.smooth_weight)
+        band[1, : n - 1] -= cfg.smooth_weight
+    if n > 2 and cfg.accel_weight > 0:
+        lam, rows = cfg.accel_weight, np.arange(n - 2)
+        for k, c in enumerate((1.0, -2.0, 1.0)):  # row r of D2: (1, -2, 1) at r, r + 1, r + 2
+            np.add.at(band[0], rows + k, lam * c * c)
+        band[1, : n - 2] += lam * (1.0 * -2.0)  # (r, r + 1)
+        band[1, 1 : n - 1] += lam * (-2.0 * 1.0)  # (r + 1, r + 2)
+        band[2, : n - 2] += lam  # (r, r + 2)
+    return band
+
+
+def band_matvec(band: np.ndarray | Tensor, q: Tensor) -> Tensor:
+    """K q for K given by `temporal_band` lags (3, n) and q (n, 16): (n, 16)."""
+    b = torch.as_tensor(band, dtype=q.dtype)
+    out = b[0, :, None] * q
+    for k in (1, 2):
+        if q.shape[0] > k:
+            out[:-k] += b[k, :-k, None] * q[k:]
+            out[k:] += b[k, :-k, None] * q[:-k]
+    return out
+
+
 def clip_energy(
     q: np.ndarray | Tensor, v_h: np.ndarray | Tensor, cfg: EnergyConfig
 ) -> np.ndarray | Tensor:
-    """Total energy of a clip: sum_t E(q_t) + lam_smooth sum_t |q_t - q_{t-1}|^2.
+    """Total energy of a clip: sum_t E(q_t) + the temporal term (`temporal_energy`).
 
     q: (T, 16) rad; v_h: (T, 10, 3) m. Returns a scalar (m^2).
     """
     is_t = isinstance(q, Tensor)
     qt = q if is_t else torch.as_tensor(np.array(q, dtype=np.float64))
-    e = frame_energy(qt, v_h, cfg).sum()
-    e = e + cfg.smooth_weight * ((qt[1:] - qt[:-1]) ** 2).sum()
+    e = frame_energy(qt, v_h, cfg).sum() + temporal_energy(qt, cfg)
     return e if is_t else float(e)
