@@ -14,7 +14,7 @@ import typer
 # Offscreen MuJoCo rendering on machines without a display (set before mujoco is imported).
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from videodex.cli import data, deploy, experiment, hand, learn, synth, video, visual
+from videodex.cli import data, deploy, experiment, hand, learn, synth, teleop, video, visual
 from videodex.cli.sim import sim_app
 
 app = typer.Typer(
@@ -32,6 +32,7 @@ app.command("retarget-hand")(hand.retarget_hand)
 app.command("synth")(synth.synth)
 app.command("pretrain-visual")(visual.pretrain_visual)
 app.command("deploy")(deploy.deploy)
+app.command("teleop")(teleop.teleop)
 
 
 @app.callback()

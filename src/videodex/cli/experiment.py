@@ -27,7 +27,9 @@ def _weights(items: list[str] | None) -> dict[str, str]:
 def experiment(
     name: Annotated[str | None, typer.Argument(help=NAMES)] = None,
     out: Annotated[Path | None, typer.Option(help="output folder (default runs/<name>)")] = None,
-    scale: Annotated[str, typer.Option(help="quick | demo | full")] = "full",
+    scale: Annotated[
+        str, typer.Option(help="quick | demo | full (the paper's protocol: hours on 2 cores)")
+    ] = "demo",
     quick: Annotated[
         bool, typer.Option(help="the `quick` scale: a smoke run of the real path")
     ] = False,
