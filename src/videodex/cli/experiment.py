@@ -49,6 +49,16 @@ def experiment(
     oracle: Annotated[
         bool, typer.Option(help="efficiency: add the oracle row (true object position)")
     ] = False,
+    engine: Annotated[
+        str, typer.Option(help="local (cells here, one after another) | ray (cells as Ray tasks)")
+    ] = "local",
+    address: Annotated[
+        str | None,
+        typer.Option(
+            help="--engine ray: the cluster to join (HOST:PORT; default RAY_ADDRESS or "
+            "a local instance)"
+        ),
+    ] = None,
     list_cache: Annotated[
         bool,
         typer.Option(
@@ -105,7 +115,8 @@ def experiment(
     try:
         records = run_table(TABLES[name], out, sc, cache_root=cache_root,
                             weights=_weights(weights), tasks=tuple(tasks) if tasks else None,
-                            rows=tuple(rows) if rows else None)  # fmt: skip
+                            rows=tuple(rows) if rows else None, engine=engine,
+                            address=address)  # fmt: skip
     except ConfigError as e:
         fail(str(e))
     _print(records)

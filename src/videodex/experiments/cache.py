@@ -4,8 +4,10 @@ the hash of what decides its result, so a second run (or another table) reuses i
     cache = StageCache(root)
     path = cache.run("robot-demos", {"task": "pick", "n": 24, ...}, lambda out: collect(..., out))
 
-`run` calls `fn(out_dir)` only when `out_dir/DONE` is missing; the stage may itself resume
-(collection, retargeting and training do), so a killed job loses at most the unfinished piece.
+`run` calls `fn(out_dir)` only when `out_dir/DONE` is missing, holding a file lock on the
+folder, so concurrent callers (processes, Ray workers, nodes on a shared filesystem) compute a
+stage once; the stage may itself resume (collection, retargeting and training do), so a killed
+job loses at most the unfinished piece.
 `key.json` beside the output says what the folder holds, so a person can find a stage's output.
 
 Every key also carries the code that computes the stage (`videodex.experiments.versions`): an
@@ -23,6 +25,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from filelock import FileLock
 
 from videodex.data.atomic import atomic_write_json
 from videodex.experiments.versions import code_version
@@ -68,12 +72,19 @@ class StageCache:
         if (out / DONE).exists():
             log.info("%s: reusing %s", stage, out)
             return out
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "key.json", {"stage": stage, **self.full_key(stage, key)})
-        t0 = time.perf_counter()
-        summary = dict(fn(out) or {})
-        summary.setdefault("wall_s", round(time.perf_counter() - t0, 2))
-        atomic_write_json(out / DONE, summary)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        # one writer per stage folder, across processes and nodes that share the root: a
+        # second caller waits here, then finds DONE and reuses what the first computed
+        with FileLock(str(out) + ".lock"):
+            if (out / DONE).exists():
+                log.info("%s: reusing %s (computed meanwhile)", stage, out)
+                return out
+            out.mkdir(exist_ok=True)
+            atomic_write_json(out / "key.json", {"stage": stage, **self.full_key(stage, key)})
+            t0 = time.perf_counter()
+            summary = dict(fn(out) or {})
+            summary.setdefault("wall_s", round(time.perf_counter() - t0, 2))
+            atomic_write_json(out / DONE, summary)
         return out
 
     def wall_times(self) -> dict[str, tuple[int, float]]:

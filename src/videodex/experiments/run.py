@@ -54,10 +54,14 @@ def run_table(
     keep_going: bool = True,
     visual_tasks: tuple[Task, ...] | None = None,
     diagnose: bool = True,
+    engine: str = "local",
+    address: str | None = None,
 ) -> list[CellRecord]:
     """Run every cell of `table` (optionally only some tasks / row labels) and write its report
     under `out`. Stages are cached under `cache_root` (default `out/../cache`), shared between
-    tables. keep_going: a failing cell is recorded with its error and the others still run."""
+    tables. keep_going: a failing cell is recorded with its error and the others still run.
+    engine: "local" (cells one after another here) or "ray" (cells as Ray tasks, joined at
+    `address` or a local instance: `videodex.experiments.ray_cells`)."""
     table = TABLES[table] if isinstance(table, str) else table
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -79,6 +83,7 @@ def run_table(
     atomic_write_json(out / "config.json", {"table": table.name, "scale": scale.to_dict(),
                                             "weights": weights, "tasks": [t.value for t in use_tasks],
                                             "rows": [r.label for r in use_rows]})  # fmt: skip
+    jobs: list[tuple[CellRecord, Any, Task, str]] = []
     for row in use_rows:
         for task in use_tasks:
             recipe = recipe_for(row, task, weights)
@@ -88,18 +93,41 @@ def run_table(
                 if recipe is None:
                     rec.skipped = f"needs a local `{row.needs_file}` checkpoint (--weights)"
                     continue
-                report.say(f"{table.name} | {row.label} | {task.value} {split}")
-                try:
-                    rec.result = run_cell(ctx, recipe, task, split).to_dict()
-                except KeyboardInterrupt:
-                    raise
-                except Exception as e:
-                    if not keep_going:
-                        raise
-                    rec.error = f"{type(e).__name__}: {e}"
-                    log.error("%s %s %s %s failed:\n%s", table.name, row.label, task.value,
-                              split, traceback.format_exc())  # fmt: skip
-                report.write_table(out, table, scale, records, time.perf_counter() - t0)
+                jobs.append((rec, recipe, task, split))
+
+    def failed(rec: CellRecord, e: BaseException, tb: str) -> None:
+        if not keep_going:
+            raise e
+        rec.error = f"{type(e).__name__}: {e}"
+        log.error("%s %s %s %s failed:\n%s", table.name, rec.row, rec.task, rec.split, tb)
+
+    if engine == "ray":
+        from videodex.experiments.ray_cells import cell_task, map_cells
+
+        report.say(f"{table.name}: {len(jobs)} cells on Ray")
+        done = map_cells(cell_task, [(ctx, r, t, s) for _, r, t, s in jobs], address=address,
+                         num_cpus=scale.workers)  # fmt: skip
+        for i, result, error in done:
+            rec = jobs[i][0]
+            report.say(f"{table.name} | {rec.row} | {rec.task} {rec.split}: "
+                       + ("failed" if error else "done"))  # fmt: skip
+            if error is not None:
+                failed(rec, error, "".join(traceback.format_exception(error)))
+            else:
+                rec.result = result
+            report.write_table(out, table, scale, records, time.perf_counter() - t0)
+    elif engine == "local":
+        for rec, recipe, task, split in jobs:
+            report.say(f"{table.name} | {rec.row} | {task.value} {split}")
+            try:
+                rec.result = run_cell(ctx, recipe, task, split).to_dict()
+            except KeyboardInterrupt:
+                raise
+            except Exception as e:
+                failed(rec, e, traceback.format_exc())
+            report.write_table(out, table, scale, records, time.perf_counter() - t0)
+    else:
+        raise ConfigError(f"unknown engine {engine!r}; choose local or ray")
     extra = _diagnostics(ctx, use_rows, use_tasks, records) if diagnose else None
     report.write_table(out, table, scale, records, time.perf_counter() - t0, extra)
     return records
