@@ -55,26 +55,105 @@ def test_duplicate_and_schema_mismatch_refused(tmp_path):
             store.append(make_traj(3, image_shape=(8, 8, 3)), "c")
 
 
-def test_killed_writer_loses_only_unflushed_and_orphans_are_removed(tmp_path):
+_DIE_IN_FLUSH = """
+import os, sys
+import numpy as np
+import videodex.data.store as st
+sys.path.insert(0, {tests!r})
+from test_store import make_traj
+store = st.TrajectoryStore({root!r}, create=True, flush_every=100)
+store.append(make_traj(0), "a")
+store.flush()
+store.append(make_traj(1), "b")
+if {where!r} == "before-publish":  # the shard is in place, the index not yet rewritten
+    st._fsync_dir = lambda p: os._exit(9)
+else:  # half-way through writing the shard's arrays
+    st.np = type("np", (), {{"stack": np.stack, "float32": np.float32, "uint8": np.uint8,
+                            "save": lambda f, a: os._exit(9)}})
+store.flush()
+"""
+
+
+@pytest.mark.parametrize("where", ["before-publish", "mid-shard"])
+def test_killed_writer_loses_only_unflushed_and_its_leftovers_are_removed(tmp_path, where):
+    import subprocess
+    import sys
+    from pathlib import Path
+
     root = tmp_path / "ds"
-    store = TrajectoryStore(root, create=True, flush_every=100)
-    store.append(make_traj(0), "a")
-    store.flush()
-    store.append(make_traj(1), "b")  # buffered, never flushed: the writer "dies" here
-    del store
-    # Simulate a writer that died between writing a shard and publishing it in the index.
-    orphan = root / "shards" / "000007"
-    orphan.mkdir()
-    (orphan / "wrist.npy").write_bytes(b"garbage")
-    (root / "shards" / ".tmp-000008-dead").mkdir()
+    code = _DIE_IN_FLUSH.format(tests=str(Path(__file__).parent), root=str(root), where=where)
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 9
+    left = sorted(p.name for p in (root / "shards").iterdir())
+    assert len(left) == 2 and "000000" in left  # + the dead writer's unpublished folder
+    # A user's folder and a temporary folder of unknown origin: no proof, so never deleted.
+    mine = root / "shards" / "000007"
+    mine.mkdir()
+    (mine / "wrist.npy").write_bytes(b"user data")
+    (root / "shards" / ".tmp-000008-unknown").mkdir()
     reader = TrajectoryStore(root)
     assert reader.episode_ids == ["a"]
-    writer = TrajectoryStore(root, create=True)  # a resuming writer cleans up
-    assert not orphan.exists() and not (root / "shards" / ".tmp-000008-dead").exists()
+    writer = TrajectoryStore(root, create=True)  # a resuming writer cleans up what it can prove
+    assert sorted(p.name for p in (root / "shards").iterdir()) == [
+        ".tmp-000008-unknown", "000000", "000007"
+    ]  # fmt: skip
+    assert (mine / "wrist.npy").read_bytes() == b"user data"
     assert writer.has("a") and not writer.has("b")
     writer.append(make_traj(1), "b")
     writer.flush()
     assert TrajectoryStore(root).episode_ids == ["a", "b"]
+    assert TrajectoryStore(root).column("shard") == [0, 8]  # numbered after every folder
+    np.testing.assert_array_equal(TrajectoryStore(root).read(1).image, make_traj(1).image)
+
+
+def test_a_folder_that_is_not_a_dataset_is_refused_and_kept(tmp_path):
+    user = tmp_path / "mine"
+    (user / "shards" / "000003").mkdir(parents=True)
+    (user / "shards" / "000003" / "notes.txt").write_text("keep")
+    for create in (False, True):
+        with pytest.raises(DatasetError, match=r"mine.*no dataset.json"):
+            TrajectoryStore(user, create=create)
+    assert (user / "shards" / "000003" / "notes.txt").read_text() == "keep"
+    assert sorted(p.name for p in user.iterdir()) == ["shards"]
+
+
+def test_a_lost_index_is_refused_and_repair_rebuilds_it(tmp_path):
+    from videodex.data.store_repair import repair
+
+    root = tmp_path / "ds"
+    trajs = [make_traj(i) for i in range(5)]
+    with TrajectoryStore(root, create=True, flush_every=2) as store:
+        for i, t in enumerate(trajs):
+            store.append(t, f"ep{i}")
+    before = (root / "index.parquet").read_bytes()
+    (root / "index.parquet").unlink()
+    for create in (False, True):
+        with pytest.raises(DatasetError, match=r"index.parquet is missing.*3 shard.*repair"):
+            TrajectoryStore(root, create=create)
+    assert len(list((root / "shards").iterdir())) == 3  # nothing deleted
+    s = repair(root)
+    assert (s.episodes, s.kept, len(s.adopted), s.skipped) == (5, 0, 3, {})
+    assert (root / "index.parquet").read_bytes() == before  # the same index, ids included
+    store = TrajectoryStore(root)
+    assert store.episode_ids == [f"ep{i}" for i in range(5)]
+    assert store.read(3).provenance == {**trajs[3].provenance, "episode_id": "ep3"}
+    (root / "index.parquet").write_bytes(b"torn")  # a damaged index: kept aside, rebuilt
+    with pytest.raises(DatasetError, match=r"unreadable index.*repair"):
+        TrajectoryStore(root)
+    assert repair(root).episodes == 5 and (root / "index.parquet").read_bytes() == before
+    assert (root / "index.parquet.damaged").read_bytes() == b"torn"
+    # dataset.json lost too, and a shard from before shards carried their rows
+    (root / "dataset.json").unlink()
+    (root / "index.parquet").unlink()
+    (root / "shards" / "000001" / "episodes.json").unlink()
+    s = repair(root)
+    assert s.rebuilt_info and s.episodes == 3 and "shards/000001" in s.skipped
+    s = repair(root, task="pick", source="robot")
+    assert s.episodes == 5 and s.kept == 3 and s.adopted == ["shards/000001"]
+    store = TrajectoryStore(root)
+    assert store.episode_ids[3:] == ["repaired-000001-0000", "repaired-000001-0001"]
+    np.testing.assert_array_equal(store.read(3).wrist, trajs[2].wrist.astype(np.float32))
+    assert store.info.to_dict() == {"embodiment": "leap", "n_steps": 200,
+                                    "image_shape": [16, 20, 3], "format_version": 1}  # fmt: skip
 
 
 def test_context_manager_flushes_completed_episodes_on_error(tmp_path):
@@ -152,3 +231,26 @@ def test_torch_dataset_items_are_normalised(tmp_path):
     assert all_t["actions"].shape == (4, 200, 22)
     # over all steps + states the normalised actions have mean ~0
     assert abs(float(all_t["actions"].mean())) < 0.1
+
+
+def test_cli_data_repair_rebuilds_a_lost_index(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from videodex.cli.data import data_app
+
+    root = tmp_path / "ds"
+    with TrajectoryStore(root, create=True, flush_every=2) as store:
+        for i in range(3):
+            store.append(make_traj(i), f"ep{i}")
+    (root / "index.parquet").unlink()
+    runner = CliRunner()
+    res = runner.invoke(data_app, ["info", str(root)])
+    assert res.exit_code == 2 and "data repair" in res.output
+    res = runner.invoke(data_app, ["repair", str(root)])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["episodes"] == 3
+    assert TrajectoryStore(root).episode_ids == ["ep0", "ep1", "ep2"]
+    res = runner.invoke(data_app, ["repair", str(tmp_path / "nothing")])
+    assert res.exit_code == 2 and "nothing to repair" in res.output

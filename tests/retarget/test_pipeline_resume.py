@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -119,3 +120,96 @@ def test_ray_engine_equals_local(corpus, reference, tmp_path):
                  workers=2, config=FAST, progress=False, report=False)  # fmt: skip
     assert s.ok == N_CLIPS
     assert_same(episodes(out), episodes(reference))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        try:
+            if (
+                d.name.isdigit()
+                and int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid
+            ):
+                out.append(int(d.name))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "kill-9"])
+def test_a_stopped_pool_job_leaves_no_workers_and_resumes(corpus, reference, tmp_path, sig):
+    """Issue 17: killing the parent of `retarget --workers 2` left its workers blocked."""
+    out = tmp_path / "ds"
+    code = (
+        "from videodex.retarget.pipeline import retarget\n"
+        "from videodex.retarget.pipeline_clip import ClipPipelineConfig\n"
+        "from videodex.retarget.wrist import WristConfig\n"
+        "if __name__ == '__main__':\n"
+        "    cfg = ClipPipelineConfig(detector='synthetic', camera='static', gravity='random', "
+        "wrist=WristConfig(anchor='paper-fit'))\n"
+        f"    retarget({str(corpus.videos)!r}, {str(corpus.annotations)!r}, 'pick', 'leap', "
+        f"{str(out)!r}, workers=2, config=cfg, progress=False, report=False, flush_every=1)\n"
+    )
+    err_path = tmp_path / "stderr.txt"  # a file: leaked workers would hold a pipe open
+    with open(err_path, "w") as err_file:
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL,
+                                stderr=err_file)  # fmt: skip
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 300
+        while published(out) < 1 and proc.poll() is None and time.monotonic() < deadline:
+            workers = _children(proc.pid)
+            time.sleep(0.02)
+        workers = sorted(set(workers) | set(_children(proc.pid)))
+        assert proc.poll() is None, f"job ended before the signal: {err_path.read_text()}"
+        proc.send_signal(sig)  # the parent only, as `kill` does: not its process group
+        code_, err = proc.wait(60), err_path.read_text()
+        assert code_ == (143 if sig == signal.SIGTERM else -signal.SIGKILL), err[-2000:]
+        if sig == signal.SIGTERM:
+            assert "stopped by SIGTERM" in err and "rerun the same command" in err
+        deadline = time.monotonic() + 5
+        while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(workers) >= 2 and not [p for p in workers if _alive(p)], "workers leaked"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        for p in workers:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+    partial = TrajectoryStore(out).episode_ids
+    assert 1 <= len(partial) <= N_CLIPS
+    if sig == signal.SIGTERM:  # every clip that finished was published before exiting
+        assert len(partial) == published(out)
+    s = retarget(corpus.videos, corpus.annotations, "pick", "leap", out, workers=1, config=FAST,
+                 progress=False, report=False)  # fmt: skip
+    assert s.ok == N_CLIPS and s.skipped == len(partial)
+    assert_same(episodes(out), episodes(reference))
+
+
+def test_cli_checkpoint_flags(corpus, tmp_path):
+    from typer.testing import CliRunner
+
+    from videodex.cli import app
+
+    out = tmp_path / "ds"
+    args = ["retarget", "--videos", str(corpus.videos), "--annotations", str(corpus.annotations),
+            "--task", "pick", "--out", str(out), "--detector", "synthetic", "--camera", "static",
+            "--gravity", "random", "--anchor", "paper-fit", "--workers", "1",
+            "--limit", "2"]  # fmt: skip
+    res = CliRunner().invoke(app, [*args, "--checkpoint-every", "0"])
+    assert res.exit_code == 2 and "--checkpoint-every" in res.output
+    res = CliRunner().invoke(app, [*args, "--checkpoint-every", "1", "--checkpoint-seconds", "5"])
+    assert res.exit_code == 0, res.output
+    assert len((out / LOG_FILE).read_text().splitlines()) == 2  # both clips, ok or failed

@@ -76,3 +76,92 @@ def test_cli(tmp_path):
     r = CliRunner().invoke(app, ["synth", "--task", "reach", "--clips", "1", "--out",
                                  str(tmp_path / "d")])  # fmt: skip
     assert r.exit_code == 2 and "renderer covers" in r.output
+
+
+def _rows(path) -> list[str]:
+    return path.read_text().strip().splitlines()[1:]
+
+
+def test_another_seed_is_refused_and_a_rerun_never_shrinks_the_csv(tmp_path):
+    """Issue 17: `--clips 2 --seed 5` on a seed-0 corpus reused its clips and kept 2 rows."""
+    import json
+
+    out = tmp_path / "c"
+    s = render_corpus("pick", 3, 0, out, SHORT, progress=False)
+    ann = _rows(s.annotations)
+    assert len(ann) == 3 and json.loads((out / "synth_config.json").read_text())["seed"] == 0
+    with pytest.raises(SynthError, match=r"seed 0, this run asks for seed 5"):
+        render_corpus("pick", 2, 5, out, SHORT, progress=False)
+    s = render_corpus("pick", 2, 0, out, SHORT, progress=False)  # same config, fewer clips
+    assert (s.rendered, s.skipped, len(s.clips)) == (0, 2, 3)
+    assert _rows(s.annotations) == ann and len(_rows(out / "annotations" / "pick.csv")) == 3
+    # a corpus saved before the seed was stored: its clips' meta tells their seed
+    cfg = json.loads((out / "synth_config.json").read_text())
+    del cfg["seed"]
+    (out / "synth_config.json").write_text(json.dumps(cfg))
+    with pytest.raises(SynthError, match=r"seed 0, this run asks for seed 5"):
+        render_corpus("pick", 3, 5, out, SHORT, progress=False)
+    s = render_corpus("pick", 3, 0, out, SHORT, progress=False)  # resumes, and records the seed
+    assert s.skipped == 3 and json.loads((out / "synth_config.json").read_text())["seed"] == 0
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_render_pool_writes_the_csv_and_resumes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "c"
+    code = (
+        "from videodex.synth import SynthConfig, render_corpus\n"
+        "if __name__ == '__main__':\n"
+        f"    render_corpus('pick', 8, 0, {str(out)!r}, SynthConfig(action_s=1.0, pre_roll_s=0.5, "
+        "post_s=0.1), workers=2, progress=False)\n"
+    )
+    with open(tmp_path / "err.txt", "w") as err:  # a file: leaked workers would hold a pipe
+        proc = subprocess.Popen([sys.executable, "-c", code], stderr=err)
+
+    def children() -> list[int]:
+        kids = []
+        for d in Path("/proc").glob("[0-9]*"):
+            try:
+                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == proc.pid:
+                    kids.append(int(d.name))
+            except (OSError, ValueError, IndexError):
+                pass
+        return kids
+
+    def alive(pid: int) -> bool:
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.rglob("*.gt.npz")) and time.monotonic() < deadline:
+            workers = sorted(set(workers) | set(children()))
+            time.sleep(0.02)
+        assert proc.poll() is None, (tmp_path / "err.txt").read_text()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(60) == 143, (tmp_path / "err.txt").read_text()
+        assert "stopped by SIGTERM" in (tmp_path / "err.txt").read_text()
+        deadline = time.monotonic() + 5
+        while any(alive(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(workers) >= 2 and not [p for p in workers if alive(p)], "workers leaked"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        for p in workers:
+            if alive(p):  # a failed run must not leave them behind
+                os.kill(p, signal.SIGKILL)
+    done = sorted(p.name for p in out.rglob("*.gt.npz"))
+    assert 1 <= len(done) and len(_rows(out / "annotations" / "pick.csv")) == len(done)
+    s = render_corpus("pick", 8, 0, out, SHORT, progress=False)
+    assert s.skipped == len(done) and len(_rows(s.annotations)) == 8

@@ -5,33 +5,57 @@ Layout of a dataset folder::
     DATASET/
       dataset.json              schema: embodiment, n_steps, image shape, format version
       index.parquet             one row per episode: episode_id, shard, row, task, source, provenance
+      store.json                this dataset's store_id (names the owner of its shard folders)
+      .lock                     the writers' lock (a flush holds it)
       shards/000000/            one folder per flushed chunk of episodes, each array one .npy file
+          owner.json            written first: store_id, writer token, pid (see below)
           wrist.npy   (k, T, 6) float32
           hand.npy    (k, T, H) float32
           state.npy   (k, 6 + H) float32
           image.npy   (k, h, w, 3) uint8
+          episodes.json         the k rows' episode_id, task, source, provenance (for `repair`)
       stats.json                per-dimension normalisation statistics (see `stats.py`)
 
 Why numpy shards and not zarr: every array is read lazily through `np.load(mmap_mode="r")` with no
 extra dependency, the index is a plain parquet table anyone can query with pyarrow or pandas, and
 atomicity is two renames: a shard folder is written under a temporary name and renamed into place,
 then the index is rewritten to a temporary file and `os.replace`d. A writer killed at any moment
-leaves either the old dataset or the new one; a shard folder that the index does not name (the
-writer died between the two renames) is ignored and removed by the next writer.
+leaves either the old dataset or the new one.
+
+Concurrent writers (any number of processes; on a shared filesystem as far as its locks hold):
+a flush runs entirely under the dataset's lock (`DATASET/.lock`, a `filelock` flock). Under it the
+writer re-reads the index, so it merges its episodes into what other writers published since it
+opened, numbers its shard after every shard folder present (no collision), writes and publishes
+it. Readers take no lock: they see the index before or after a flush, never half of one.
+
+What a writer may delete: only a shard folder that it can prove an earlier writer of this dataset
+left unpublished. Every shard folder starts with `owner.json` (this dataset's `store_id` from
+`store.json`, the writer's token and pid) written before any array; since shards are written and
+published only under the lock, a folder that holds such a marker but is not in the index, seen
+by a writer holding the lock, was left by a writer that died mid-flush. Anything else (a folder
+without the marker, one of another dataset) is left alone with a warning. A folder that is not a
+dataset, or a dataset whose index is lost while shards remain, is refused with a `DatasetError`
+and nothing is touched; `store_repair.repair` (`videodex data repair`) rebuilds the index from
+the shards, each of which also holds its rows' ids, tasks, sources and provenance in
+`episodes.json`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import shutil
+import socket
+import time
 import uuid
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import filelock
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -44,6 +68,11 @@ log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 _ARRAYS = ("wrist", "hand", "state", "image")
+LOCK_FILE = ".lock"
+STORE_FILE = "store.json"
+OWNER_FILE = "owner.json"
+EPISODES_FILE = "episodes.json"
+LOCK_TIMEOUT_S = 600.0  # a flush takes seconds; a writer waiting longer reports the holder
 _INDEX_SCHEMA = pa.schema(
     [
         ("episode_id", pa.string()),
@@ -100,34 +129,23 @@ class TrajectoryStore:
         self.flush_every = int(flush_every)
         self._buffer: list[tuple[str, Trajectory]] = []
         self._mmaps: dict[tuple[int, str], np.ndarray] = {}
-        info_path = self.root / "dataset.json"
-        if info_path.exists():
-            try:
-                self.info: DatasetInfo | None = DatasetInfo.from_dict(
-                    json.loads(info_path.read_text())
-                )
-            except (ValueError, KeyError, TypeError) as e:
-                raise DatasetError(f"{info_path}: malformed dataset.json ({e})") from e
-        elif create:
-            self.root.mkdir(parents=True, exist_ok=True)
-            self.info = None  # fixed by the first appended episode
+        self._lock: filelock.FileLock | None = None
+        self._token = uuid.uuid4().hex[:12]  # this writer, in the owner.json of its shards
+        self.info: DatasetInfo | None = _read_info(self.root)
+        if self.info is None:
+            if not create:
+                raise DatasetError(f"{self.root}: not a videodex dataset (no dataset.json)")
+            _check_creatable(self.root)
+            self.root.mkdir(parents=True, exist_ok=True)  # info is fixed by the first episode
+        if create:  # under the lock: the index a cleanup trusts is the one published now
+            with self.locked():
+                self._index = _read_index(self.root)
+                self._remove_orphans()
         else:
-            raise DatasetError(f"{self.root}: not a videodex dataset (no dataset.json)")
-        self._index = self._read_index()
+            self._index = _read_index(self.root)
         self._ids = set(self._index["episode_id"])
-        if create:
-            self._remove_orphans()
 
     # ----------------------------------------------------------------- reading
-    def _read_index(self) -> dict[str, list[Any]]:
-        path = self.root / "index.parquet"
-        if not path.exists():
-            return {name: [] for name in _INDEX_SCHEMA.names}
-        try:
-            return pq.read_table(path).to_pydict()
-        except Exception as e:  # pyarrow raises several types for a damaged file
-            raise DatasetError(f"{path}: unreadable index ({e})") from e
-
     def __len__(self) -> int:
         return len(self._index["episode_id"])
 
@@ -232,9 +250,14 @@ class TrajectoryStore:
             raise DatasetError(f"{self.root}: episode {episode_id!r} already stored")
         info = DatasetInfo(traj.embodiment, traj.n_steps, tuple(traj.image.shape))  # type: ignore[arg-type]
         if self.info is None:
-            self.info = info
-            atomic_write_json(self.root / "dataset.json", info.to_dict())
-        elif (info.embodiment, info.n_steps, info.image_shape) != (
+            with self.locked():  # another writer may have fixed the schema since we opened
+                self.info = _read_info(self.root)
+                if self.info is None:
+                    self.info = info
+                    atomic_write_json(self.root / "dataset.json", info.to_dict())
+                if not (self.root / "index.parquet").exists():  # from here on, a lost index
+                    _write_index(self.root, _empty_index())  # is told apart from a new one
+        if (info.embodiment, info.n_steps, info.image_shape) != (
             self.info.embodiment,
             self.info.n_steps,
             self.info.image_shape,
@@ -253,58 +276,115 @@ class TrajectoryStore:
         return [self.append(t) for t in trajs]
 
     def flush(self) -> None:
-        """Write buffered episodes as one shard, then publish them in the index (atomically)."""
+        """Write buffered episodes as one shard and publish them in the index, under the lock:
+        merged into what other writers published meanwhile (an id already there is skipped)."""
         if not self._buffer:
             return
-        shards_dir = self.root / "shards"
-        shards_dir.mkdir(exist_ok=True)
-        existing = [int(p.name) for p in shards_dir.iterdir() if p.name.isdigit()]
-        shard = max([*existing, *self._index["shard"], -1]) + 1
-        tmp = shards_dir / f".tmp-{shard:06d}-{uuid.uuid4().hex[:8]}"
-        tmp.mkdir()
-        trajs = [t for _, t in self._buffer]
-        arrays = {
-            "wrist": np.stack([t.wrist for t in trajs]).astype(np.float32),
-            "hand": np.stack([t.hand for t in trajs]).astype(np.float32),
-            "state": np.stack([t.initial_state for t in trajs]).astype(np.float32),
-            "image": np.stack([t.image for t in trajs]).astype(np.uint8),
-        }
-        for name, arr in arrays.items():
-            with open(tmp / f"{name}.npy", "wb") as f:
-                np.save(f, arr)
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, shards_dir / f"{shard:06d}")
-        new = dict(self._index)
-        new = {k: list(v) for k, v in new.items()}
-        for row, (eid, t) in enumerate(self._buffer):
-            prov = {k: v for k, v in t.provenance.items() if k != "episode_id"}
-            new["episode_id"].append(eid)
-            new["shard"].append(shard)
-            new["row"].append(row)
-            new["task"].append(t.task.value)
-            new["source"].append(t.source.value)
-            new["provenance"].append(json.dumps(prov, sort_keys=True, default=_json_default))
-        sink = pa.BufferOutputStream()
-        pq.write_table(pa.table(new, schema=_INDEX_SCHEMA), sink)
-        atomic_write_bytes(self.root / "index.parquet", sink.getvalue().to_pybytes())
-        self._index = new
-        self._ids.update(e for e, _ in self._buffer)
+        rows = [
+            (eid, t.task.value, t.source.value, json.dumps(
+                {k: v for k, v in t.provenance.items() if k != "episode_id"},
+                sort_keys=True, default=_json_default))
+            for eid, t in self._buffer
+        ]  # fmt: skip
+        with self.locked():
+            index = _read_index(self.root)
+            published = set(index["episode_id"])
+            keep = [i for i, r in enumerate(rows) if r[0] not in published]
+            if len(keep) < len(rows):
+                log.warning("%s: %d episode(s) were published by another writer meanwhile; "
+                            "kept theirs", self.root, len(rows) - len(keep))  # fmt: skip
+            if keep:
+                shard = self._write_shard([self._buffer[i][1] for i in keep],
+                                          [rows[i] for i in keep], index["shard"])  # fmt: skip
+                for row, i in enumerate(keep):
+                    eid, task, source, prov = rows[i]
+                    for k, v in zip(_INDEX_SCHEMA.names, (eid, shard, row, task, source, prov),
+                                    strict=True):  # fmt: skip
+                        index[k].append(v)
+                final = self.root / "shards" / f"{shard:06d}"
+                try:
+                    _write_index(self.root, index)
+                except BaseException:
+                    shutil.rmtree(final, ignore_errors=True)  # never published: nobody reads it
+                    raise
+        self._index = index
+        self._ids = set(index["episode_id"])
         self._buffer.clear()
 
+    def _write_shard(
+        self, trajs: list[Trajectory], rows: list[tuple[str, str, str, str]], named: list[int]
+    ) -> int:
+        """Write one shard folder under a temporary name and rename it into place (lock held);
+        returns its number, the next after every shard folder present or named in the index."""
+        shards_dir = self.root / "shards"
+        shards_dir.mkdir(exist_ok=True)
+        shard = max([*_numbered(shards_dir), *named, -1]) + 1
+        tmp = shards_dir / f".tmp-{shard:06d}-{self._token}"
+        try:
+            tmp.mkdir()
+            owner = {"store_id": _store_id(self.root), "writer": self._token, "pid": os.getpid(),
+                     "host": socket.gethostname(), "time": time.time()}  # fmt: skip
+            _write_synced(tmp / OWNER_FILE, json.dumps(owner, sort_keys=True).encode())
+            arrays = {
+                "wrist": np.stack([t.wrist for t in trajs]).astype(np.float32),
+                "hand": np.stack([t.hand for t in trajs]).astype(np.float32),
+                "state": np.stack([t.initial_state for t in trajs]).astype(np.float32),
+                "image": np.stack([t.image for t in trajs]).astype(np.uint8),
+            }
+            for name, arr in arrays.items():
+                with open(tmp / f"{name}.npy", "wb") as f:
+                    np.save(f, arr)
+                    f.flush()
+                    os.fsync(f.fileno())
+            episodes = [dict(zip(("episode_id", "task", "source", "provenance"), r, strict=True))
+                        for r in rows]  # fmt: skip
+            _write_synced(tmp / EPISODES_FILE, json.dumps(episodes, indent=1).encode())
+            os.replace(tmp, shards_dir / f"{shard:06d}")
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        _fsync_dir(shards_dir)
+        return shard
+
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold the dataset's writer lock for the block (waits for another writer's flush); a
+        job updates its own files in the folder under it too. Not reentrant."""
+        if self._lock is None:
+            self._lock = filelock.FileLock(self.root / LOCK_FILE, timeout=LOCK_TIMEOUT_S)
+        try:
+            self._lock.acquire()
+        except filelock.Timeout as e:
+            raise DatasetError(
+                f"{self.root}: another writer has held {LOCK_FILE} for {LOCK_TIMEOUT_S:.0f} s "
+                "(a hung process?); nothing was written"
+            ) from e
+        try:
+            yield
+        finally:
+            self._lock.release()
+
     def _remove_orphans(self) -> None:
+        """Remove shard folders that an earlier writer of this dataset died before publishing
+        (lock held; see the module docstring); leave and report every other unlisted folder."""
         shards_dir = self.root / "shards"
         if not shards_dir.exists():
             return
         named = set(self._index["shard"])
-        for p in shards_dir.iterdir():
-            if p.name.startswith(".tmp-") or (p.name.isdigit() and int(p.name) not in named):
-                log.warning(
-                    "%s: removing unpublished shard %s (a writer was interrupted)",
-                    self.root,
-                    p.name,
-                )
+        sid = _read_store_id(self.root)
+        for p in sorted(shards_dir.iterdir()):
+            if not p.is_dir() or (p.name.isdigit() and int(p.name) in named):
+                continue
+            owner = _read_owner(p)
+            if sid is not None and owner is not None and owner.get("store_id") == sid:
+                log.warning("%s: removing unpublished shard %s (its writer, pid %s, stopped "
+                            "before publishing it)", self.root, p.name,
+                            owner.get("pid"))  # fmt: skip
                 shutil.rmtree(p, ignore_errors=True)
+            else:
+                log.warning("%s: shards/%s is not in the index and was not left by a writer of "
+                            "this dataset; left as it is (`videodex data repair` adopts a "
+                            "complete shard)", self.root, p.name)  # fmt: skip
 
     def __enter__(self) -> TrajectoryStore:
         return self
@@ -322,3 +402,110 @@ def _json_default(o: Any) -> Any:
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"provenance value of type {type(o).__name__} is not JSON-serialisable")
+
+
+# --------------------------------------------------------------------------- helpers
+def _empty_index() -> dict[str, list[Any]]:
+    return {name: [] for name in _INDEX_SCHEMA.names}
+
+
+def _numbered(shards_dir: Path) -> list[int]:
+    if not shards_dir.is_dir():
+        return []
+    return sorted(int(p.name) for p in shards_dir.iterdir() if p.name.isdigit() and p.is_dir())
+
+
+def _read_info(root: Path) -> DatasetInfo | None:
+    path = root / "dataset.json"
+    if not path.exists():
+        return None
+    try:
+        return DatasetInfo.from_dict(json.loads(path.read_text()))
+    except (ValueError, KeyError, TypeError) as e:
+        raise DatasetError(f"{path}: malformed dataset.json ({e})") from e
+
+
+def _read_index(root: Path) -> dict[str, list[Any]]:
+    """The published index; refuses a lost one (shards present, no index) rather than read it
+    as empty, which would let a writer overwrite what the shards hold."""
+    path = root / "index.parquet"
+    if not path.exists():
+        shards = _numbered(root / "shards")
+        if shards:
+            raise DatasetError(
+                f"{root}: index.parquet is missing but shards/ holds {len(shards)} shard "
+                f"folder(s); nothing was changed. Rebuild the index with `videodex data repair "
+                f"{root}`"
+            )
+        return _empty_index()
+    try:
+        return pq.read_table(path).to_pydict()
+    except Exception as e:  # pyarrow raises several types for a damaged file
+        raise DatasetError(
+            f"{path}: unreadable index ({e}); `videodex data repair {root}` rebuilds it"
+        ) from e
+
+
+def _write_index(root: Path, index: dict[str, list[Any]]) -> None:
+    sink = pa.BufferOutputStream()
+    pq.write_table(pa.table(index, schema=_INDEX_SCHEMA), sink)
+    atomic_write_bytes(root / "index.parquet", sink.getvalue().to_pybytes())
+
+
+def _check_creatable(root: Path) -> None:
+    """A writer may make a dataset in a missing or dataset-free folder only: one that holds
+    shards/ or an index without dataset.json is not (or no longer) a dataset it can trust."""
+    found = [n for n in ("shards", "index.parquet") if (root / n).exists()]
+    if (root / "shards").is_dir() and not any((root / "shards").iterdir()):
+        found.remove("shards")
+    if found:
+        raise DatasetError(
+            f"{root}: holds {' and '.join(found)} but no dataset.json, so it is not a videodex "
+            "dataset (or one whose dataset.json was lost); nothing was changed. If it is a "
+            f"dataset, `videodex data repair {root}` rebuilds dataset.json and the index"
+        )
+
+
+def _store_id(root: Path) -> str:
+    """The dataset's id (store.json), made on first need (lock held)."""
+    sid = _read_store_id(root)
+    if sid is None:
+        sid = uuid.uuid4().hex
+        atomic_write_json(root / STORE_FILE, {"store_id": sid})
+    return sid
+
+
+def _read_store_id(root: Path) -> str | None:
+    try:
+        sid = json.loads((root / STORE_FILE).read_text()).get("store_id")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return sid if isinstance(sid, str) and sid else None
+
+
+def _read_owner(shard_dir: Path) -> dict[str, Any] | None:
+    try:
+        owner = json.loads((shard_dir / OWNER_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return owner if isinstance(owner, dict) else None
+
+
+def _write_synced(path: Path, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

@@ -13,9 +13,13 @@
 
 Resumable and crash-safe: a rerun skips clips whose episode is stored, and clips logged as
 failed (unless `retry_failed`); a job killed at any moment leaves whole episodes only, so a
-rerun completes it to the same dataset an uninterrupted run gives. The resolved settings are
-saved in `retarget_config.json`; a rerun with other settings is refused. One bad clip never
-stops the job; at the end a report (`report.md` + `report.png`) is written.
+rerun completes it to the same dataset an uninterrupted run gives. Finished clips are published
+every `flush_every` clips or `flush_seconds`; SIGTERM / SIGINT stop the workers, publish what
+finished and exit with 143 / 130 (`parallel_guard`); pool workers die with the job, kill -9
+included. A clip's numbers do not depend on the engine or the worker count (`process_clip` runs
+each clip on one BLAS / torch / OpenCV thread). The resolved settings are saved in
+`retarget_config.json`; a rerun with other settings is refused. One bad clip never stops the
+job; at the end a report (`report.md` + `report.png`) is written.
 """
 
 from __future__ import annotations
@@ -38,6 +42,13 @@ from videodex.data.atomic import environment
 from videodex.data.store import DatasetError, TrajectoryStore
 from videodex.data.trajectory import Embodiment, Task
 from videodex.geometry.gravity import GravityMethod
+from videodex.parallel_guard import (
+    JobInterrupted,
+    die_with_parent,
+    interrupted_message,
+    stop_executor,
+    stop_on_signals,
+)
 from videodex.retarget.pipeline_clip import (
     ClipPipelineConfig,
     ClipResult,
@@ -129,8 +140,9 @@ def _append_log(dataset: Path, entries: Iterable[dict[str, Any]]) -> None:
 
 
 # ----------------------------------------------------------------------------- engines
-def _init_worker() -> None:
-    """One thread per library in each worker: the pool, not BLAS, uses the cores."""
+def _init_worker(parent_pid: int) -> None:
+    """Die with the job; one thread per library: the pool, not BLAS, uses the cores."""
+    die_with_parent(parent_pid)
     import cv2
     import torch
 
@@ -139,29 +151,34 @@ def _init_worker() -> None:
 
 
 def _local(clips: list[Clip], cfg: ClipPipelineConfig, workers: int) -> Iterator[ClipResult]:
-    if workers <= 1:  # in this process, one torch thread like a pool worker: same numbers
-        from videodex.retarget.hand_solver import torch_threads
-
+    """Results in completion order; closing the generator early ends the workers at once."""
+    if workers <= 1:  # in this process (process_clip pins its threads: the pool's numbers)
         for c in clips:
-            with torch_threads(1):
-                res = process_clip(c, cfg)
-            yield res
+            yield process_clip(c, cfg)
         return
     # spawn: MediaPipe's and torch's threads do not survive fork (a script calling this with
     # workers > 1 needs the usual `if __name__ == "__main__":` guard)
     ctx = multiprocessing.get_context("spawn")
-    with (
-        environment(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1"),
-        cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool,
-    ):
-        futures = {pool.submit(process_clip, c, cfg): c for c in clips}
+    pool = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                  initargs=(os.getpid(),))  # fmt: skip
+    finished = False
+    try:
+        with environment(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1"):  # the first submits spawn
+            futures = {pool.submit(process_clip, c, cfg): c for c in clips}
         for fut in cf.as_completed(futures):
             try:
-                yield fut.result()
+                res = fut.result()
             except Exception as e:  # a worker that died (out of memory, segfault)
                 c = futures[fut]
-                yield ClipResult(c.clip_id, ClipStatus.FAILED, FailReason.INTERNAL_ERROR,
+                res = ClipResult(c.clip_id, ClipStatus.FAILED, FailReason.INTERNAL_ERROR,
                                  f"clip {c.clip_id}: worker failed ({type(e).__name__}: {e})")  # fmt: skip
+            yield res
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:  # interrupted (a signal, an error while storing): no clip is worth waiting for
+            stop_executor(pool)
 
 
 def _require_ray():
@@ -261,12 +278,19 @@ def retarget(
     max_duration: float = math.inf,
     retry_failed: bool = False,
     flush_every: int = 16,
+    flush_seconds: float = 30.0,
     progress: bool = True,
     report: bool = True,
 ) -> JobSummary:
     """Retarget the `task` clips of `annotations` found under `videos_dir` into `out_dataset`
     (see module docstring). robot / gravity override `config`'s; workers: processes (None:
-    all cores); limit: at most this many clips (the first by id). Returns the job's counts."""
+    all cores); limit: at most this many clips (the first by id); flush_every / flush_seconds:
+    publish finished clips after that many clips or seconds. Returns the job's counts; raises
+    `JobInterrupted` (exit 143 / 130) on SIGTERM / SIGINT, after publishing what finished."""
+    if flush_every < 1 or not flush_seconds > 0:
+        raise JobError(f"checkpoint interval: flush_every (--checkpoint-every) must be >= 1 and "
+                       f"flush_seconds (--checkpoint-seconds) > 0, got {flush_every}, "
+                       f"{flush_seconds}")  # fmt: skip
     t_start = time.perf_counter()
     engine, task = Engine(engine), Task(task)
     if engine is Engine.RAY:
@@ -300,37 +324,45 @@ def retarget(
         for c in clips
         if c.clip_id not in done and (retry_failed or c.clip_id not in failed_before)
     ]
-    results = _ray(todo, cfg, workers) if engine is Engine.RAY else _local(todo, cfg, workers)
-
     from tqdm import tqdm
 
     n_ok, n_failed, frames = 0, 0, 0
     waiting: list[dict[str, Any]] = []
     last_flush = time.monotonic()
     bar = tqdm(total=len(todo), unit="clip", desc=f"retarget {task.value}", disable=not progress)
-    try:
-        for res in results:
-            frames += int(res.stats.get("n_frames", 0))
-            if res.ok:
-                try:
-                    store.append(res.trajectory, episode_id=res.clip_id)
-                except DatasetError as e:
-                    raise JobError(str(e)) from e
-                waiting.append(log_entry(res))
-                n_ok += 1
-            else:
-                _append_log(out, [log_entry(res)])
-                n_failed += 1
-            bar.update(1)
-            bar.set_postfix(ok=n_ok, failed=n_failed)
-            if len(waiting) >= flush_every or time.monotonic() - last_flush > 30:
-                store.flush()
-                _append_log(out, waiting)
-                waiting, last_flush = [], time.monotonic()
-    finally:
-        store.flush()
-        _append_log(out, waiting)
-        bar.close()
+    stopped: JobInterrupted | None = None
+    with stop_on_signals():
+        results = _ray(todo, cfg, workers) if engine is Engine.RAY else _local(todo, cfg, workers)
+        try:
+            for res in results:
+                frames += int(res.stats.get("n_frames", 0))
+                if res.ok:
+                    try:
+                        store.append(res.trajectory, episode_id=res.clip_id)
+                    except DatasetError as e:
+                        raise JobError(str(e)) from e
+                    waiting.append(log_entry(res))
+                    n_ok += 1
+                else:
+                    _append_log(out, [log_entry(res)])
+                    n_failed += 1
+                bar.update(1)
+                bar.set_postfix(ok=n_ok, failed=n_failed)
+                if len(waiting) >= flush_every or time.monotonic() - last_flush > flush_seconds:
+                    store.flush()
+                    _append_log(out, waiting)
+                    waiting, last_flush = [], time.monotonic()
+        except JobInterrupted as e:
+            stopped = e
+            raise
+        finally:
+            results.close()  # the workers first (an early close ends them at once)
+            store.flush()
+            _append_log(out, waiting)
+            bar.close()
+            if stopped is not None:
+                interrupted_message(f"retarget {task.value}", stopped,
+                                    f"{len(store)} episodes stored in {out}")  # fmt: skip
 
     log = read_log(out)
     ids = [c.clip_id for c in clips]

@@ -3,7 +3,9 @@
 `process_clip(clip, config)` never raises: every clip ends as `ClipResult` ok (with its
 200-step Trajectory and the first action frame as its image) or failed with a `FailReason` and
 a message naming the clip and the cause. The same function runs in-process, in the local
-process pool and as a Ray task, so all engines give the same episodes.
+process pool and as a Ray task, so all engines give the same episodes: it runs the clip on one
+BLAS / OpenMP, torch and OpenCV thread (`one_thread`), whatever the caller's settings, since a
+2-thread BLAS sums in another order (a wrist 1e-7 apart between `--workers 1` and 2).
 
 Stages and what they give the result's `stats` (all floats, JSON-ready):
     decode   decode_s, n_frames (window incl. pre-roll), n_action (action frames)
@@ -17,10 +19,12 @@ Stages and what they give the result's `stats` (all floats, JSON-ready):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import time
 import traceback
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -330,12 +334,29 @@ def _run(clip: Clip, cfg: ClipPipelineConfig, stats: dict[str, float]) -> Trajec
     return traj
 
 
+@contextlib.contextmanager
+def one_thread() -> Iterator[None]:
+    """Run the block on one BLAS / OpenMP, torch and OpenCV thread, restoring them after."""
+    from threadpoolctl import threadpool_limits
+
+    from videodex.retarget.hand_solver import torch_threads
+
+    old_cv = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with threadpool_limits(limits=1), torch_threads(1):
+            yield
+    finally:
+        cv2.setNumThreads(old_cv)
+
+
 def process_clip(clip: Clip, config: ClipPipelineConfig) -> ClipResult:
-    """Run one clip through the pipeline (see module docstring); never raises."""
+    """Run one clip through the pipeline (see module docstring); never raises an Exception."""
     stats: dict[str, float] = {}
     t0 = time.perf_counter()
     try:
-        traj = _run(clip, config, stats)
+        with one_thread():
+            traj = _run(clip, config, stats)
         result = ClipResult(clip.clip_id, ClipStatus.OK, trajectory=traj, stats=stats)
     except _Fail as f:
         result = ClipResult(clip.clip_id, ClipStatus.FAILED, f.reason, str(f), stats=stats)

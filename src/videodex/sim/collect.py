@@ -10,7 +10,9 @@ the store, or after `max_attempts` tries.
 
 Resumable: an episode whose id is already stored is skipped, and the ids of dropped episodes are
 kept in `DATASET/sim_collect.json` (written atomically), so a rerun neither repeats nor recounts
-them.
+them. Several collections may write one dataset at once (the store merges under its lock).
+Pool workers die with this process; SIGTERM / SIGINT end them, store the finished episodes and
+exit 143 / 130.
 """
 
 from __future__ import annotations
@@ -28,6 +30,12 @@ import numpy as np
 
 from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import Embodiment, Source, Task, Trajectory
+from videodex.parallel_guard import (
+    JobInterrupted,
+    die_with_parent,
+    interrupted_message,
+    stop_on_signals,
+)
 from videodex.sim.execute import ExecConfig
 from videodex.sim.objects import Split
 from videodex.sim.scene import IMAGE_SIZE, POLICY_CAMERA, camera_pose_name
@@ -202,9 +210,10 @@ def collect(
     if workers > 1:
         import multiprocessing as mp
 
-        pool = mp.get_context("spawn").Pool(workers)
+        pool = mp.get_context("spawn").Pool(workers, die_with_parent, (os.getpid(),))
+    finished = False
     try:
-        with store:
+        with stop_on_signals(), store:
             while kept < n and attempted < max_attempts:
                 batch = next_episodes(min(max(workers, 1) * 2, max_attempts - attempted))
                 if not batch:
@@ -221,12 +230,23 @@ def collect(
                         succeeded += 1
                     if progress is not None:
                         progress(kept, n)
-                log[run_key] = sorted(failed)
-                _write_log(log_path, log)
+                with store.locked():  # merged: another collection may write the same log
+                    log = _read_log(log_path)
+                    log[run_key] = sorted(failed.union(log.get(run_key, [])))
+                    _write_log(log_path, log)
                 store.flush()
+        finished = True
+    except JobInterrupted as e:  # the store flushed what was kept on leaving its block
+        interrupted_message(
+            f"sim collect {impl.task.value}", e, f"{kept} of {n} demos kept in {root}"
+        )
+        raise
     finally:
         if pool is not None:
-            pool.close()
+            if finished:
+                pool.close()
+            else:  # a signal or an error: the episodes in flight are not worth waiting for
+                pool.terminate()
             pool.join()
     return CollectResult(
         task=impl.task,

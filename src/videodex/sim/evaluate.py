@@ -122,8 +122,12 @@ def _run_local(jobs: list[EpisodeJob], workers: int) -> list[EpisodeOutcome]:
         return [run_episode(j) for j in jobs]
     import multiprocessing as mp
 
-    # spawn: no inherited GL contexts or torch thread pools
-    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+    from videodex.parallel_guard import die_with_parent
+
+    # spawn: no inherited GL contexts or torch thread pools; leaving the block (a signal, an
+    # error) terminates the workers, and they die with this process (kill -9 included)
+    with mp.get_context("spawn").Pool(min(workers, len(jobs)), die_with_parent,
+                                      (os.getpid(),)) as pool:  # fmt: skip
         return pool.map(run_episode, jobs, chunksize=max(1, len(jobs) // (4 * workers)))
 
 

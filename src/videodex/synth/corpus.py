@@ -1,7 +1,8 @@
 """`render_corpus`: a folder of synthetic egocentric clips in the EPIC-KITCHENS layout.
 
     OUT/
-      synth_config.json                 the SynthConfig (a rerun with other settings is refused)
+      synth_config.json                 the SynthConfig + the corpus seed (a rerun with other
+                                        settings or another seed is refused)
       EPIC_100_synth.csv                every task's segments (what `videodex retarget` reads)
       annotations/<task>.csv            one task's segments
       videos/<P>/videos/<P>_<NNNN>.MP4  H.264 + 'gpmd' GoPro telemetry track (ACCL, GYRO)
@@ -20,18 +21,24 @@ imu_t (N,), imu_accel / imu_gyro (N, 3) noise-free in frame A; imu_bias_accel / 
 intrinsics, config).
 
 Clip i of a task is drawn from seed (seed, task, i): the same call gives the same corpus, and
-a killed run resumes where it stopped (clips whose gt.npz exists are skipped).
+a killed run resumes where it stopped (clips whose gt.npz exists are skipped). A rerun with the
+same settings adds clips (`n_clips` beyond those there) and never drops rows from the CSVs: they
+list every finished clip of the folder. A corpus saved before the seed was stored resumes when
+its clips' own seeds (in gt.npz meta) agree. Pool workers die with the job; SIGTERM / SIGINT
+stop them, write the CSVs of the finished clips and exit 143 / 130.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import json
 import multiprocessing
 import os
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -39,8 +46,16 @@ import numpy as np
 
 from videodex.data.atomic import atomic_write_json, atomic_write_text, environment
 from videodex.data.trajectory import Task
+from videodex.errors import VideodexError
 from videodex.geometry.frames import A_FROM_CAMERA as _A
 from videodex.geometry.frames import pitch_roll_from_up
+from videodex.parallel_guard import (
+    JobInterrupted,
+    die_with_parent,
+    interrupted_message,
+    stop_executor,
+    stop_on_signals,
+)
 from videodex.perception import synthetic
 from videodex.retarget.pipeline_wrist import DEPTH_SUFFIX
 from videodex.synth.clip import RenderedClip, render_clip
@@ -54,7 +69,7 @@ ANNOTATIONS = "EPIC_100_synth.csv"
 GT_SUFFIX = ".gt.npz"
 
 
-class SynthError(RuntimeError):
+class SynthError(VideodexError, RuntimeError):
     """A corpus that cannot be written (settings clash with the folder, bad arguments)."""
 
 
@@ -214,20 +229,65 @@ def write_annotations(out: str | Path) -> Path:
     return path
 
 
-def _check_config(out: Path, config: SynthConfig) -> None:
+def _clip_files(out: Path, task: Task) -> dict[int, Path]:
+    """{index: gt.npz} of the finished clips of `task` in the folder."""
+    folder = video_path(out, task, 0).parent
+    prefix = f"{participant(task)}_"
+    found = {}
+    for gt in folder.glob(f"{prefix}*{GT_SUFFIX}") if folder.is_dir() else []:
+        idx = gt.name[len(prefix) : -len(GT_SUFFIX)]
+        if idx.isdigit():
+            found[int(idx)] = gt
+    return dict(sorted(found.items()))
+
+
+def _check_config(out: Path, config: SynthConfig, seed: int) -> None:
     path = out / CONFIG_FILE
     want = config.to_dict()
     if path.is_file():
+        stored = json.loads(path.read_text())
+        have_seed = stored.pop("seed", None)
         # through SynthConfig, so a corpus saved before a setting existed reads as its default
         # for old corpora (the script: classic) and resumes under the settings it was made with
-        have = json.loads(json.dumps(SynthConfig.from_dict(json.loads(path.read_text())).to_dict()))
+        have = json.loads(json.dumps(SynthConfig.from_dict(stored).to_dict()))
         if have != json.loads(json.dumps(want)):
             diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
             raise SynthError(f"{out}: rendered with other settings {diff} (stored, requested); "
                              "use a new folder")  # fmt: skip
+        if have_seed is None:  # saved before the seed was: the clips' own meta tells theirs
+            have_seed = _seed_of_clips(out)
+            if have_seed in (None, seed):
+                atomic_write_json(path, {**stored, "seed": int(seed)})
+                return
+        if have_seed != seed:
+            raise SynthError(f"{out}: rendered with seed {have_seed}, this run asks for seed "
+                             f"{seed}; rerun with --seed {have_seed} to add clips, or use a new "
+                             "folder")  # fmt: skip
     else:
+        seed_there = _seed_of_clips(out)
+        if seed_there not in (None, seed):
+            raise SynthError(f"{out}: holds clips of seed {seed_there} (no {CONFIG_FILE}), this "
+                             f"run asks for seed {seed}; use a new folder")  # fmt: skip
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(path, want)
+        atomic_write_json(path, {**want, "seed": int(seed)})
+
+
+def _seed_of_clips(out: Path) -> int | None:
+    """The corpus seed in the meta of a finished clip of the folder (None: no clip)."""
+    for task in SYNTH_TASKS:
+        for gt in _clip_files(out, task).values():
+            with np.load(gt, allow_pickle=False) as z:
+                return int(json.loads(str(z["meta"]))["seed"])
+    return None
+
+
+def _write_task_annotations(out: Path, task: Task) -> tuple[list[str], Path]:
+    """The task's CSV from every finished clip of the folder, then the combined CSV."""
+    clips = _clip_files(out, task)
+    rows = [_row_of(gt) for gt in clips.values()]
+    (out / "annotations").mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "annotations" / f"{task.value}.csv", "\n".join([HEADER, *rows]) + "\n")
+    return [video_id(task, i) for i in clips], write_annotations(out)
 
 
 def render_corpus(
@@ -251,7 +311,7 @@ def render_corpus(
         raise SynthError(f"n_clips must be >= 0, got {n_clips}")
     config = config or SynthConfig()
     out = Path(out_dir)
-    _check_config(out, config)
+    _check_config(out, config, int(seed))
     t0 = time.perf_counter()
     todo = [i for i in range(n_clips) if not gt_path(video_path(out, task, i)).is_file()]
     from tqdm import tqdm
@@ -259,36 +319,49 @@ def render_corpus(
     frames = 0
     bar = tqdm(total=len(todo), unit="clip", desc=f"synth {task.value}", disable=not progress)
     args = [(task.value, i, int(seed), str(out), config.to_dict()) for i in todo]
-    try:
-        if workers <= 1 or len(todo) <= 1:
-            for a in args:
-                _, n, _ = render_one(*a)
-                frames += n
-                bar.update(1)
-        else:
-            ctx = multiprocessing.get_context("spawn")
-            os.environ.setdefault("MUJOCO_GL", "egl")
-            with (
-                environment(OMP_NUM_THREADS="1", LP_NUM_THREADS="1"),
-                cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool,
-            ):
-                for fut in cf.as_completed([pool.submit(render_one, *a) for a in args]):
-                    _, n, _ = fut.result()
+    stopped: JobInterrupted | None = None
+    with stop_on_signals():
+        try:
+            if workers <= 1 or len(todo) <= 1:
+                for a in args:
+                    _, n, _ = render_one(*a)
                     frames += n
                     bar.update(1)
-    finally:
-        bar.close()
-    ids, rows = [], []
-    for i in range(n_clips):
-        gt = gt_path(video_path(out, task, i))
-        if gt.is_file():
-            ids.append(video_id(task, i))
-            rows.append(_row_of(gt))
-    (out / "annotations").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "annotations" / f"{task.value}.csv", "\n".join([HEADER, *rows]) + "\n")
-    ann = write_annotations(out)
+            else:
+                with contextlib.closing(_render_pool(args, workers)) as rendered:
+                    for n in rendered:  # closing it early (a signal) ends the workers
+                        frames += n
+                        bar.update(1)
+        except JobInterrupted as e:
+            stopped = e
+            raise
+        finally:
+            bar.close()
+            ids, ann = _write_task_annotations(out, task)  # what finished, also when stopped
+            if stopped is not None:
+                interrupted_message(f"synth {task.value}", stopped,
+                                    f"{len(ids)} {task.value} clips in {out}")  # fmt: skip
     return CorpusSummary(out, ann, out / "videos", task, ids, len(todo), n_clips - len(todo),
                          frames, time.perf_counter() - t0)  # fmt: skip
+
+
+def _render_pool(args: list[tuple], workers: int) -> Iterator[int]:
+    """render_one over `args` in spawned workers that die with this process; yields frames."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    pool = cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                  initializer=die_with_parent, initargs=(os.getpid(),))  # fmt: skip
+    finished = False
+    try:
+        with environment(OMP_NUM_THREADS="1", LP_NUM_THREADS="1"):  # the first submits spawn
+            futures = [pool.submit(render_one, *a) for a in args]
+        for fut in cf.as_completed(futures):
+            yield fut.result()[1]
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            stop_executor(pool)
 
 
 def load_ground_truth(video: str | Path) -> dict[str, Any]:
