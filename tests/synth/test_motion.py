@@ -75,13 +75,16 @@ def classic_arrays() -> dict[str, np.ndarray]:
     return out
 
 
-def test_classic_script_is_bit_identical_to_the_golden():
+def test_classic_script_matches_the_golden():
+    """Equal to the golden to 1e-15 absolute: values that should be 0 come out as +-6e-20 on
+    some CPUs (fused multiply-add in numpy's kernels), any change to the script is far larger."""
     with np.load(GOLDEN) as z:
         want = {k: z[k] for k in z.files}
     got = classic_arrays()
     assert sorted(got) == sorted(want)
     for k, v in want.items():
-        np.testing.assert_array_equal(got[k], v, err_msg=k)
+        assert got[k].shape == v.shape and got[k].dtype == v.dtype, k
+        np.testing.assert_allclose(got[k], v, rtol=0, atol=1e-15, err_msg=k)
 
 
 def _varied(seed: int, task: str, side: HandSide):
