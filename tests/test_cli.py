@@ -39,8 +39,10 @@ def test_toy_train_predict_export_import(tmp_path):
     ds = tmp_path / "robot"
     res = runner.invoke(app, ["data", "toy", str(ds), "--n", "6"])
     assert res.exit_code == 0, res.output
-    res = runner.invoke(app, ["data", "info", str(ds)])
+    res = runner.invoke(app, ["data", "info", str(ds), "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["episodes"] == 6
+    res = runner.invoke(app, ["data", "info", str(ds)])
+    assert res.exit_code == 0 and "6 episodes" in res.stdout and "robot 6" in res.stdout
     run = tmp_path / "run"
     res = runner.invoke(
         app,

@@ -23,10 +23,6 @@ class VideodexError(Exception):
     exit_code = 2
 
 
-class InputError(VideodexError):
-    """A command-line value the CLI refuses itself (`videodex.cli.common.fail`)."""
-
-
 class NothingDoneError(VideodexError):
     """A command ran through but produced nothing (every clip failed): exit 1, not 2."""
 

@@ -52,7 +52,7 @@ def test_wrist_frame_is_attached_to_the_hand():
 def test_composed_trajectory_matches_truth(keypoints):
     rng = np.random.default_rng(3)
     clip = make_clip(rng, CAM, n_frames=90, noise_px=2.0, outlier_fraction=0.2)
-    kw = {"cutoff_hz": None, "anchor": "paper-fit"}
+    kw = {"cutoff_hz": None, "anchor": "paper-fit", "scale_method": "fixed"}
     if keypoints is not None:
         kw["keypoints"] = keypoints
     # express rotations relative to the truth's first orientation: small, far from pi
@@ -97,7 +97,7 @@ def test_positions_fit_the_workspace_and_filter_smooths():
         true_gravity(clip),
         clip.times,
         clip.T_c1_ct,
-        config=WristConfig(anchor="paper-fit", workspace=ws, cutoff_hz=None),
+        config=WristConfig(anchor="paper-fit", scale_method="fixed", workspace=ws, cutoff_hz=None),
     )
     smooth = retarget_wrist(
         clip.keypoints_2d,
@@ -106,7 +106,7 @@ def test_positions_fit_the_workspace_and_filter_smooths():
         true_gravity(clip),
         clip.times,
         clip.T_c1_ct,
-        config=WristConfig(anchor="paper-fit", workspace=ws, cutoff_hz=2.0),
+        config=WristConfig(anchor="paper-fit", scale_method="fixed", workspace=ws, cutoff_hz=2.0),
     )
     p = raw.wrist[:, :3]
     assert np.all(p >= np.array(ws.low) - 1e-6) and np.all(p <= np.array(ws.high) + 1e-6)
@@ -121,7 +121,7 @@ def test_positions_fit_the_workspace_and_filter_smooths():
 def test_gravity_error_tilts_the_trajectory_and_augmentation_changes_it():
     rng = np.random.default_rng(5)
     clip = make_clip(rng, CAM, n_frames=40, noise_px=1.0, outlier_fraction=0.0)
-    config = WristConfig(anchor="paper-fit", cutoff_hz=None)
+    config = WristConfig(anchor="paper-fit", scale_method="fixed", cutoff_hz=None)
     good = retarget_wrist(
         clip.keypoints_2d,
         clip.hand,
@@ -165,7 +165,7 @@ def test_too_many_failed_frames_raise_and_tracking_loss_counts():
     clip = make_clip(rng, CAM, n_frames=20, noise_px=1.0, outlier_fraction=0.0)
     kp = clip.keypoints_2d.copy()
     kp[:15] = np.nan
-    cfg = WristConfig(anchor="paper-fit")
+    cfg = WristConfig(anchor="paper-fit", scale_method="fixed")
     with pytest.raises(WristRetargetError, match="only 5 of 20"):
         retarget_wrist(kp, clip.hand, CAM, true_gravity(clip), clip.times, clip.T_c1_ct,
                        config=cfg)  # fmt: skip
@@ -195,7 +195,10 @@ def test_full_chain_from_rendered_video():
     assert odo.tracked.all()
     s, _, _ = umeyama(T_c1_ct[:, :3, 3], clip.T_c1_ct[:, :3, 3])
     config = WristConfig(
-        anchor="paper-fit", scale_method="manual", odometry_scale=s, cutoff_hz=None
+        anchor="paper-fit",
+        scale_method="manual",
+        odometry_scale=s,
+        cutoff_hz=None,
     )
     res = retarget_wrist_from_video(
         frames, clip.keypoints_2d, clip.hand, cam, gravity, clip.times, config=config
@@ -213,7 +216,7 @@ def test_full_chain_from_rendered_video():
         cam,
         gravity,
         clip.times,
-        config=WristConfig(anchor="paper-fit", cutoff_hz=None),
+        config=WristConfig(anchor="paper-fit", scale_method="fixed", cutoff_hz=None),
     )
     pos1 = np.linalg.norm(res1.wrist[:, :3] - truth[:, :3], axis=1)
     assert pos1.mean() > pos.mean()

@@ -47,7 +47,7 @@ def odometry_units(clip, scale, rng, pos_noise=0.002):
 
 
 def test_scale_config_is_validated():
-    assert WristConfig().scale_method is ScaleMethod.FIXED
+    assert WristConfig().scale_method is ScaleMethod.IMU  # the measured best (retarget.defaults)
     assert WristConfig(scale_method="imu").scale_method is ScaleMethod.IMU
     assert WristConfig(scale_method="manual", odometry_scale=0.3).odometry_scale == 0.3
     with pytest.raises(ValueError, match="only used with scale_method='manual'"):

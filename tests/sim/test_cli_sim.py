@@ -34,7 +34,8 @@ def test_collect_smoke_and_bad_task(tmp_path) -> None:
     assert res.exit_code == 2 and "juggle" in res.output
     assert "collect juggle" not in res.output  # named before any progress bar is drawn
     res = runner.invoke(sim_app, ["collect", "--task", "push", "--out", str(out), "--objects", "x"])
-    assert res.exit_code == 2 and "--objects" in res.output and "'x'" in res.output
+    assert res.exit_code == 2 and "--split 'x': not one of 'train', 'test'" in res.output
+    assert "`collect --objects` is deprecated, use --split" in res.output  # the old name, once
 
 
 def test_show_writes_strip_video_and_first_image(tmp_path) -> None:
@@ -97,6 +98,7 @@ def test_eval_a_trained_checkpoint(tmp_path) -> None:
             str(out),
             "--device",
             "cpu",
+            "--json",
         ],
     )
     assert res.exit_code == 0, res.output

@@ -11,7 +11,9 @@ from videodex.retarget.pipeline_clip import ClipPipelineConfig, process_clip
 from videodex.retarget.wrist import WristConfig
 
 # the synthetic detector, vanishing-point gravity and odometry: BLAS-heavy, fast
-CFG = ClipPipelineConfig(detector="synthetic", wrist=WristConfig(anchor="paper-fit"))
+CFG = ClipPipelineConfig(
+    detector="synthetic", wrist=WristConfig(anchor="paper-fit", scale_method="fixed")
+)
 
 
 def test_a_clip_does_not_depend_on_the_callers_blas_threads(short_corpus):

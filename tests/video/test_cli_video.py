@@ -5,16 +5,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import typer
 from typer.testing import CliRunner
 
+from videodex.cli import common
 from videodex.cli import video as cli_video
 from videodex.data.store import TrajectoryStore
 from videodex.perception import synthetic
 from videodex.retarget.pipeline_demo import make_demo_corpus
 from videodex.video.testvideo import write_coded_video
 
-app = typer.Typer()
+app = common.app()  # the CLI's error handler
 for _cmd in (cli_video.clips, cli_video.detect, cli_video.retarget):
     app.command()(_cmd)
 runner = CliRunner()

@@ -8,12 +8,18 @@ from typing import Annotated
 
 import typer
 
+from videodex.cli import common
 from videodex.cli.common import fail
+from videodex.data.trajectory import Task
+from videodex.deploy.interface import Backend
+from videodex.policy.config import Device
+
+ArmMode = common.choice("videodex.deploy.executor", "ArmMode")
 
 
 def deploy(
     ckpt: Annotated[Path, typer.Argument(help="policy checkpoint (policy.pt)")],
-    backend: Annotated[str, typer.Option(help="sim | xarm+leap | xarm+gripper | dry-run")] = "sim",
+    backend: Annotated[Backend, typer.Option(help="where it runs")] = Backend.SIM,
     camera: Annotated[
         str | None,
         typer.Option(help="first image: sim | device index | /dev/videoN | image or video file"),
@@ -26,10 +32,15 @@ def deploy(
     ),
     rate_hz: Annotated[float, typer.Option(help="control rate (Hz)")] = 50.0,
     duration: Annotated[float, typer.Option(help="s over which the 200 steps run")] = 8.0,
-    arm_mode: Annotated[str, typer.Option(help="joint | pose")] = "joint",
-    task: Annotated[str, typer.Option(help="sim world (backend sim / sim camera)")] = "pick",
-    episode: int = 0,
-    seed: int = 1000,
+    arm_mode: Annotated[ArmMode, typer.Option(help="stream joint angles or flange poses")] = (
+        "joint"
+    ),
+    task: Annotated[
+        Task | None,
+        typer.Option(help="sim world (backend sim / sim camera); default: the checkpoint's"),
+    ] = None,
+    episode: Annotated[int, typer.Option(min=0, help="sim world: which episode")] = 0,
+    seed: Annotated[int, typer.Option(help="sim world: reset seed")] = 1000,
     xarm_ip: Annotated[str, typer.Option(help="xArm controller address")] = "192.168.1.185",
     leap_port: Annotated[str, typer.Option(help="LEAP Hand serial port")] = "/dev/ttyUSB0",
     leap_current_ma: Annotated[float, typer.Option(help="LEAP current limit (mA)")] = 350.0,
@@ -39,7 +50,7 @@ def deploy(
     realtime: Annotated[
         bool, typer.Option("--realtime/--no-realtime", help="pace a dry run at the control rate")
     ] = True,
-    device: Annotated[str, typer.Option(help="policy device: cpu | cuda | auto")] = "cpu",
+    device: Annotated[Device, typer.Option(help="policy device")] = Device.CPU,
     extrinsics: Annotated[
         Path | None,
         typer.Option(help="the real camera's calibrated pose (JSON, robot base frame)"),
@@ -58,6 +69,9 @@ def deploy(
             help="on any stop, relax the hand (drops what it holds) instead of holding it",
         ),
     ] = False,
+    replan_every: Annotated[
+        int, typer.Option(min=1, help="rows between replans, each checked (200: open loop)")
+    ] = 200,
 ) -> None:
     """Predict a trajectory from the first image, check it, preview it, ask, execute, record.
 
@@ -68,26 +82,24 @@ def deploy(
     from videodex.deploy.executor import DeployConfig
     from videodex.deploy.executor import deploy as run_deploy
     from videodex.deploy.guard import Interrupted
-    from videodex.deploy.interface import Backend, DeployError
+    from videodex.deploy.interface import DeployError
     from videodex.deploy.leap import LeapConfig
     from videodex.deploy.safety import SafetyLimits
     from videodex.deploy.xarm import XArmConfig
-    from videodex.policy.checkpoint import CheckpointError
     from videodex.policy.predictor import PolicyPredictor
+    from videodex.sim.replan import ReplanConfig
 
-    try:
-        b = Backend(backend)
-    except ValueError:
-        fail(f"--backend {backend!r}: one of {[x.value for x in Backend]}")
+    b = backend
+    common.out_folder(out)
     try:
         cfg = DeployConfig(
             backend=b,
             rate_hz=rate_hz,
             duration=duration,
-            arm_mode=arm_mode,
+            arm_mode=str(arm_mode),
             confirm=confirm,
             camera=camera,
-            task=task,
+            task=str(task or Task.PICK),
             episode=episode,
             seed=seed,
             preview_video=not no_video,
@@ -98,14 +110,18 @@ def deploy(
             leap=LeapConfig(device=leap_port, current_limit_ma=leap_current_ma),
             extrinsics=None if extrinsics is None else str(extrinsics),
             relax_on_stop=relax_on_stop,
+            replan=ReplanConfig(every=replan_every),
         )
     except ValueError as exc:
         fail(str(exc))
-    try:
-        predictor = PolicyPredictor.load(ckpt, device)
-    except (CheckpointError, OSError) as exc:
-        fail(f"{ckpt}: {exc}")
-    emb = "leap" if predictor.cfg.hand_dim == 16 else "gripper"
+    predictor = PolicyPredictor.load(ckpt, device)
+    info = predictor.info
+    assert info is not None
+    # the backend's robot, and the sim world's task, must be the checkpoint's
+    info.check(embodiment=b.embodiment(info.embodiment) if b.real else None, task=task)
+    if task is None and len(info.tasks) == 1:
+        cfg = dataclasses.replace(cfg, task=info.tasks[0])
+    emb = info.embodiment
     hand = "relaxed" if relax_on_stop else "held"
     report = f"(report: {out / 'report.md'})"
     try:

@@ -8,75 +8,86 @@ from typing import Annotated
 
 import typer
 
-from videodex.cli.common import fail as _fail
+from videodex.cli import common
+from videodex.cli.common import ALLOW_MIXED, fail
+from videodex.policy.config import Device, Method
+
+Encoder = common.choice("videodex.policy.encoders.base", "EncoderName")
+DeviceOpt = Annotated[Device, typer.Option(help="where the network runs")]
 
 
 def train(
     out: Annotated[Path, typer.Option(help="run folder (resumes when it holds a checkpoint)")],
-    method: Annotated[
-        str,
-        typer.Option(
-            help="videodex | bc-ndp | bc-open | bc-rnn | videodex-bc-open | videodex-single"
-        ),
-    ] = "videodex",
-    pretrain: Annotated[Path | None, typer.Option(help="human-clip dataset")] = None,
+    method: Annotated[Method, typer.Option(help="the policy and its training recipe")] = (
+        Method.VIDEODEX
+    ),
+    pretrain: Annotated[
+        Path | None, typer.Option(help="human-clip dataset (the action prior)")
+    ] = None,
     finetune: Annotated[Path | None, typer.Option(help="robot-demo dataset")] = None,
-    pretrain_steps: int = 2000,
-    finetune_steps: int = 2000,
-    encoder: str = "resnet18",
+    pretrain_steps: Annotated[
+        int, typer.Option(min=0, help="optimiser steps on --pretrain")
+    ] = 2000,
+    finetune_steps: Annotated[
+        int, typer.Option(min=0, help="optimiser steps on --finetune")
+    ] = 2000,
+    encoder: Annotated[Encoder, typer.Option(help="visual backbone")] = "resnet18",
     encoder_weights: Annotated[
         Path | None, typer.Option(help="local R3M/ImageNet/MAE file")
     ] = None,
-    image_size: int = 96,
-    freeze_encoder: Annotated[bool, typer.Option("--freeze-encoder/--train-encoder")] = True,
-    batch_size: int = 32,
-    lr: float = 1e-3,
-    seed: int = 0,
-    device: str = "auto",
-    bf16: bool = False,
+    image_size: Annotated[int, typer.Option(min=8, help="encoder input size, px")] = 96,
+    freeze_encoder: Annotated[
+        bool, typer.Option("--freeze-encoder/--train-encoder", help="keep the encoder fixed")
+    ] = True,
+    batch_size: Annotated[int, typer.Option(min=1, help="episodes per step")] = 32,
+    lr: Annotated[float, typer.Option(help="Adam learning rate, in (0, 1)")] = 1e-3,
+    seed: Annotated[int, typer.Option(help="initialisation and batch order")] = 0,
+    device: DeviceOpt = Device.AUTO,
+    bf16: Annotated[bool, typer.Option(help="bf16 autocast (CUDA)")] = False,
     smoke: Annotated[
         bool, typer.Option(help="2 x 3 steps, tiny encoder: the real path, fast")
+    ] = False,
+    allow_mixed_sources: Annotated[
+        bool, typer.Option(ALLOW_MIXED, help="allow fine-tuning on human clips")
     ] = False,
 ) -> None:
     """Pretrain on human clips and/or fine-tune on robot demos; writes policy.pt + report."""
     from videodex.data.store import TrajectoryStore
-    from videodex.policy.config import METHODS, ConfigError, Method, PolicyConfig, TrainConfig
+    from videodex.policy.config import METHODS, PolicyConfig, TrainConfig
     from videodex.policy.train import train as run_train
 
-    try:
-        m = Method(method)
-        ds = TrajectoryStore(finetune or pretrain) if (finetune or pretrain) else None
-        if ds is None:
-            _fail("give --pretrain and/or --finetune")
-        if smoke:
-            pretrain_steps, finetune_steps, encoder = (
-                min(pretrain_steps, 3),
-                min(finetune_steps, 3),
-                "tiny",
-            )
-        pcfg = PolicyConfig(
-            architecture=METHODS[m].architecture,
-            hand_dim=ds.info.embodiment.hand_dim,
-            encoder=encoder,
-            encoder_weights=str(encoder_weights) if encoder_weights else None,
-            image_size=image_size,
-        )
-        tcfg = TrainConfig(
-            method=m,
-            pretrain_steps=pretrain_steps,
-            finetune_steps=finetune_steps,
-            batch_size=batch_size,
-            lr=lr,
-            seed=seed,
-            freeze_encoder=freeze_encoder,
-            bf16=bf16,
-            device=device,
-            smoke=smoke,
-            aug_views=1 if smoke else 4,
-        )
-        res = run_train(tcfg, pcfg, out, pretrain=pretrain, finetune=finetune)
-    except (ConfigError, ValueError) as e:
-        _fail(str(e))
+    if finetune is None and pretrain is None:
+        fail("give --pretrain and/or --finetune")
+    common.out_folder(out)
+    if finetune is not None:
+        common.check_sources(finetune, "robot", allow_mixed_sources, "fine-tuning on")
+    ds = TrajectoryStore(finetune or pretrain)
+    if ds.info is None:
+        fail(f"{ds.root}: dataset is empty")
+    if smoke:
+        pretrain_steps, finetune_steps = min(pretrain_steps, 3), min(finetune_steps, 3)
+        encoder = "tiny"
+    pcfg = PolicyConfig(
+        architecture=METHODS[method].architecture,
+        hand_dim=ds.info.embodiment.hand_dim,
+        encoder=str(encoder),
+        encoder_weights=str(encoder_weights) if encoder_weights else None,
+        image_size=image_size,
+    )
+    tcfg = TrainConfig(
+        method=method,
+        pretrain_steps=pretrain_steps,
+        finetune_steps=finetune_steps,
+        batch_size=batch_size,
+        lr=lr,
+        seed=seed,
+        freeze_encoder=freeze_encoder,
+        bf16=bf16,
+        device=device,
+        smoke=smoke,
+        aug_views=1 if smoke else 4,
+    )
+    res = run_train(tcfg, pcfg, out, pretrain=pretrain, finetune=finetune)
     print(
         json.dumps(
             {
@@ -89,9 +100,23 @@ def train(
     )
 
 
+def _state(text: str, dim: int):
+    import numpy as np
+
+    try:
+        s = np.array([float(v) for v in text.split(",")], np.float32)
+    except ValueError:
+        fail(f"--state {text!r}: expected {dim} comma-separated numbers")
+    if s.shape != (dim,):
+        fail(f"--state: needs {dim} values (wrist 6 + hand {dim - 6}), got {s.shape[0]}")
+    if not np.isfinite(s).all():
+        fail(f"--state {text!r}: NaN / inf values")
+    return s
+
+
 def predict(
-    ckpt: Path,
-    image: Path,
+    ckpt: Annotated[Path, typer.Argument(help="policy checkpoint (policy.pt)")],
+    image: Annotated[Path, typer.Argument(help="first image (png / jpg)")],
     state: Annotated[
         str | None,
         typer.Option(
@@ -100,25 +125,24 @@ def predict(
     ] = None,
     out: Annotated[Path | None, typer.Option(help="write the trajectory (.npy or .npz)")] = None,
     plot: Annotated[Path | None, typer.Option(help="write a PNG plot of the trajectory")] = None,
-    device: str = "auto",
+    device: DeviceOpt = Device.AUTO,
 ) -> None:
-    """Predict the 200-step trajectory for a first image."""
+    """Predict the 200-step trajectory for a first image (JSON: final wrist and hand, files)."""
     import numpy as np
 
     from videodex.policy.plots import plot_trajectory
     from videodex.policy.predictor import PolicyPredictor
     from videodex.video.images import read_image
 
+    for path, flag in ((out, "--out"), (plot, "--plot")):
+        if path is not None:
+            common.out_file(path, flag)
     pred = PolicyPredictor.load(ckpt, device)
     img = read_image(image)
-    s = (
-        np.array([float(v) for v in state.split(",")], np.float32)
-        if state
-        else pred.stats.mean.copy()
-    )
-    if s.shape != (pred.cfg.action_dim,):
-        _fail(f"--state needs {pred.cfg.action_dim} values, got {s.shape[0]}")
+    s = _state(state, pred.cfg.action_dim) if state else pred.stats.mean.copy()
     traj = pred.predict(img, s)
+    if not np.isfinite(traj).all():
+        fail(f"{ckpt}: predicted non-finite values from {image}")
     if out:
         if out.suffix == ".npz":
             np.savez(out, wrist=traj[:, :6], hand=traj[:, 6:])
@@ -133,6 +157,8 @@ def predict(
                 "dims": traj.shape[1],
                 "final_wrist": np.round(traj[-1, :6], 4).tolist(),
                 "final_hand": np.round(traj[-1, 6:], 4).tolist(),
+                "out": None if out is None else str(out),
+                "plot": None if plot is None else str(plot),
             }
         )
     )

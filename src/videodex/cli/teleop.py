@@ -1,4 +1,4 @@
-"""`videodex teleop --source VIDEO|DEVICE --robot leap|gripper --backend ... [--record DATASET]`:
+"""`videodex teleop --source VIDEO|DEVICE --embodiment leap|gripper --backend ... [--record DATASET]`:
 drive a robot from one camera, through the safety layer, recording demos (thin: parse, call
 `videodex.teleop.teleop`, print)."""
 
@@ -10,7 +10,14 @@ from typing import Annotated
 
 import typer
 
+from videodex.cli import common
 from videodex.cli.common import fail
+from videodex.data.trajectory import Embodiment, HandSide, Task
+from videodex.deploy.interface import Backend
+
+Detector = common.choice("videodex.perception.detectors", "DetectorKind")
+HandMethod = common.choice("videodex.retarget.hand", "Method")
+View = common.choice("videodex.teleop.config", "CameraView")
 
 
 def _segment(text: str) -> tuple[float, float]:
@@ -23,8 +30,8 @@ def _segment(text: str) -> tuple[float, float]:
 
 def teleop(
     source: Annotated[str, typer.Option(help="video file, or a camera: index or /dev/videoN")],
-    robot: Annotated[str, typer.Option(help="leap | gripper")] = "leap",
-    backend: Annotated[str, typer.Option(help="sim | dry-run | xarm+leap | xarm+gripper")] = "sim",
+    embodiment: Annotated[Embodiment, typer.Option(help="the robot hand")] = Embodiment.LEAP,
+    backend: Annotated[Backend, typer.Option(help="where it runs")] = Backend.SIM,
     record: Annotated[
         Path | None, typer.Option(help="dataset folder: store each demo there (created if new)")
     ] = None,
@@ -38,9 +45,9 @@ def teleop(
     out: Annotated[Path, typer.Option(help="run folder (video, logs, report)")] = Path(
         "teleop_run"
     ),
-    task: Annotated[str, typer.Option(help="sim world and the demos' task")] = "pick",
-    episode: int = 0,
-    seed: int = 1000,
+    task: Annotated[Task, typer.Option(help="sim world and the demos' task")] = Task.PICK,
+    episode: Annotated[int, typer.Option(min=0, help="sim world: which episode")] = 0,
+    seed: Annotated[int, typer.Option(help="sim world: reset seed")] = 1000,
     camera: Annotated[
         str | None,
         typer.Option(
@@ -58,17 +65,15 @@ def teleop(
     ] = True,
     width: Annotated[int, typer.Option(help="detector frame width (px)")] = 640,
     detector: Annotated[
-        str, typer.Option(help="mediapipe | synthetic (a rendered clip's ground truth)")
+        Detector, typer.Option(help="mediapipe, or synthetic (a rendered clip's ground truth)")
     ] = "mediapipe",
-    hand_method: Annotated[
-        str, typer.Option(help="LEAP retargeting: network | optimize")
-    ] = "network",
-    side: Annotated[str, typer.Option(help="the operator's hand: right | left")] = "right",
+    hand_method: Annotated[HandMethod, typer.Option(help="LEAP retargeting")] = "network",
+    side: Annotated[HandSide, typer.Option(help="the operator's hand")] = HandSide.RIGHT,
     mirrored: Annotated[bool, typer.Option(help="selfie-mirrored frames")] = False,
     view: Annotated[
-        str, typer.Option(help="camera: egocentric | facing the operator")
+        View, typer.Option(help="where the camera looks: egocentric, or facing the operator")
     ] = "egocentric",
-    scale: Annotated[float, typer.Option(help="robot wrist m per m of hand motion")] = 1.0,
+    wrist_scale: Annotated[float, typer.Option(help="robot wrist m per m of hand motion")] = 1.0,
     depth_scale: Annotated[float, typer.Option(help="the same along the optical axis")] = 0.25,
     rotation: Annotated[
         bool, typer.Option("--rotation/--no-rotation", help="follow the hand's rotation")
@@ -95,27 +100,28 @@ def teleop(
     from videodex.deploy.guard import Interrupted
     from videodex.deploy.interface import DeployError
     from videodex.deploy.xarm import XArmConfig
-    from videodex.teleop import TeleopConfig, TeleopConfigError
+    from videodex.teleop import TeleopConfig
     from videodex.teleop import teleop as run_teleop
     from videodex.teleop.config import GestureConfig, HandMapConfig, WristMapConfig
 
     try:
         cfg = TeleopConfig(
-            source=source, robot=robot, backend=backend,
+            source=source, robot=embodiment, backend=backend,
             record=None if record is None else str(record), task=task, episode=episode,
             seed=seed, camera=camera, rate_hz=rate_hz, realtime=realtime, start=start,
-            stop=stop, width=width, detector=detector, mirrored=mirrored,
-            wrist=WristMapConfig(scale=scale, depth_scale=depth_scale, view=view, rotation=rotation,
-                                 fov_deg=fov_deg),
-            hand=HandMapConfig(method=hand_method, side=side),
+            stop=stop, width=width, detector=str(detector), mirrored=mirrored,
+            wrist=WristMapConfig(scale=wrist_scale, depth_scale=depth_scale, view=str(view),
+                                 rotation=rotation, fov_deg=fov_deg),
+            hand=HandMapConfig(method=str(hand_method), side=side),
             gesture=GestureConfig(segments=tuple(_segment(s) for s in segment or ())),
             xarm=XArmConfig(ip=xarm_ip, clear_errors=clear_errors),
             relax_on_stop=relax_on_stop, video=not no_video, print_every=print_every,
         )  # fmt: skip
         if cfg.leap.device != leap_port:
             cfg = dataclasses.replace(cfg, leap=dataclasses.replace(cfg.leap, device=leap_port))
-    except (TeleopConfigError, ValueError) as exc:
+    except ValueError as exc:
         fail(str(exc))
+    common.out_folder(out)
     report = f"(report: {out / 'report.md'})"
     hand = "relaxed" if relax_on_stop else "held"
     try:

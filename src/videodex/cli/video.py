@@ -13,14 +13,25 @@ from typing import Annotated
 
 import typer
 
+from videodex.cli import common
+from videodex.cli.common import ALLOW_MIXED
 from videodex.cli.common import fail as _fail
+from videodex.data.trajectory import Embodiment, HandSide, Task
+from videodex.errors import NothingDoneError
+from videodex.retarget import defaults as clip_defaults
+
+Detector = common.choice("videodex.perception.detectors", "DetectorKind")
+Hand = common.with_extra("Hand", HandSide, ANY="any")
+Gravity = common.choice("videodex.geometry.gravity", "GravityMethod")
+CameraMotion = common.choice("videodex.retarget.pipeline_wrist", "CameraMotion")
+MetricScale = common.choice("videodex.geometry.scale", "ScaleMethod")
+Anchor = common.choice("videodex.geometry.workspace", "WristAnchor")
+Engine = common.choice("videodex.retarget.pipeline", "Engine")
 
 
 def clips(
     annotations: Annotated[Path, typer.Option(help="EPIC-KITCHENS-100 segment CSV")],
-    task: Annotated[
-        str | None, typer.Option(help="pick|rotate|open|cover|uncover|place|push (all: omit)")
-    ] = None,
+    task: Annotated[Task | None, typer.Option(help="only this task (default: all)")] = None,
     mapping: Annotated[
         Path | None, typer.Option(help="task mapping (TOML/JSON) over the default rules")
     ] = None,
@@ -30,14 +41,14 @@ def clips(
 ) -> None:
     """Count a task's segments and print their duration histogram."""
     from videodex.video.clips import format_histogram, summarize
-    from videodex.video.epic import AnnotationError
-    from videodex.video.tasks import TaskMappingError, counts_per_task, load_task_clips
+    from videodex.video.tasks import counts_per_task, explain_no_clips, load_task_clips
 
-    try:
-        found = load_task_clips(annotations, task, mapping=mapping, min_duration=min_duration,
-                                max_duration=max_duration)  # fmt: skip
-    except (AnnotationError, TaskMappingError, ValueError) as e:
-        _fail(str(e))
+    every = load_task_clips(annotations, None, mapping=mapping, min_duration=min_duration,
+                            max_duration=max_duration)  # fmt: skip
+    found = [c for c in every if task is None or c.task is task]
+    if not found:  # an unknown verb, a mapping without it: say why, not just "0"
+        typer.secho(f"warning: {annotations}: {explain_no_clips(every, task)}",
+                    fg=typer.colors.YELLOW, err=True)  # fmt: skip
     s = summarize(found)
     if as_json:
         print(json.dumps({
@@ -58,12 +69,12 @@ def detect(
     video: Annotated[Path, typer.Argument(help="video file")],
     out: Annotated[Path, typer.Option(help="hand track npz")],
     render: Annotated[Path | None, typer.Option(help="overlay mp4 with the skeleton")] = None,
-    detector: Annotated[str, typer.Option(help="mediapipe | import | synthetic")] = "mediapipe",
+    detector: Annotated[Detector, typer.Option(help="hand detector")] = "mediapipe",
     keypoints: Annotated[
         Path | None, typer.Option(help="keypoint file for --detector import/synthetic")
     ] = None,
-    hand: Annotated[str, typer.Option(help="acting hand: right | left | any")] = "right",
-    width: Annotated[int | None, typer.Option(help="resize frames to this width")] = None,
+    hand: Annotated[Hand, typer.Option(help="acting hand")] = "right",
+    width: Annotated[int | None, typer.Option(min=16, help="resize frames to this width")] = None,
     fps: Annotated[float | None, typer.Option(help="subsample to this rate")] = None,
     start: Annotated[float, typer.Option(help="from this time, s")] = 0.0,
     stop: Annotated[float | None, typer.Option(help="until this time, s")] = None,
@@ -76,6 +87,9 @@ def detect(
     from videodex.perception.filters import TrackConfig
     from videodex.video.decode import VideoError
 
+    common.out_file(out)
+    if render is not None:
+        common.out_file(render, "--render")
     try:
         kind = DetectorKind(detector)
         options: dict = {}
@@ -84,7 +98,7 @@ def detect(
         elif keypoints is not None:
             options["path"] = keypoints
         cfg = DetectConfig(detector=kind, detector_options=options,
-                           track=TrackConfig(side=None if hand == "any" else hand),
+                           track=TrackConfig(side=None if hand == "any" else str(hand)),
                            width=width, fps=fps, start=start, stop=stop)  # fmt: skip
         trk = run_detect(video, out, render, cfg)
     except (DetectorError, VideoError, ValueError) as e:
@@ -99,43 +113,63 @@ def detect(
 def retarget(
     videos: Annotated[Path, typer.Option(help="videos folder (EPIC layout or flat)")],
     annotations: Annotated[Path, typer.Option(help="EPIC-KITCHENS-100 segment CSV")],
-    task: Annotated[str, typer.Option(help="pick|rotate|open|cover|uncover|place|push")],
+    task: Annotated[Task, typer.Option(help="the task whose clips are retargeted")],
     out: Annotated[Path, typer.Option(help="dataset folder (resumes when it exists)")],
-    robot: Annotated[str, typer.Option(help="leap | gripper")] = "leap",
+    embodiment: Annotated[Embodiment, typer.Option(help="the robot hand")] = Embodiment.LEAP,
     gravity: Annotated[
-        str, typer.Option(help="surface | imu | vanishing | fixed | random")
-    ] = "vanishing",
-    camera: Annotated[str, typer.Option(help="odometry | static")] = "odometry",
-    scale: Annotated[
-        str, typer.Option(help="odometry scale: fixed (paper: 1) | manual | imu | hand")
-    ] = "hand",
+        Gravity, typer.Option(help="how the first camera's pitch and roll are found")
+    ] = clip_defaults.GRAVITY,
+    camera: Annotated[CameraMotion, typer.Option(help="how the camera motion is found")] = (
+        "odometry"
+    ),
+    metric_scale: Annotated[
+        MetricScale,
+        typer.Option(help="metres per odometry unit: fixed (the paper: 1) | manual | imu | hand"),
+    ] = clip_defaults.METRIC_SCALE,
+    cutoff_hz: Annotated[
+        float,
+        typer.Option(min=0.01, help="zero-phase low-pass cutoff on the wrist path, Hz"),
+    ] = clip_defaults.CUTOFF_HZ,
     anchor: Annotated[
-        str,
+        Anchor,
         typer.Option(
             help="camera (the clip's first camera on the robot camera) | camera-pixel | "
-            "paper-fit (the paper's centre-and-fit; needed with --scale fixed)"
+            "paper-fit (the paper's centre-and-fit; needed with --metric-scale fixed)"
         ),
     ] = "camera",
     robot_camera: Annotated[
         str, typer.Option(help="the robot's policy camera: head | front | EXTRINSICS.json")
     ] = "head",
     odometry_scale: Annotated[
-        float, typer.Option(help="metres per odometry unit (with --scale manual)")
+        float, typer.Option(help="metres per odometry unit (with --metric-scale manual)")
     ] = 1.0,
-    detector: Annotated[str, typer.Option(help="mediapipe | import | synthetic")] = "mediapipe",
-    hand: Annotated[str, typer.Option(help="acting hand: right | left | any")] = "right",
-    engine: Annotated[str, typer.Option(help="local | ray")] = "local",
-    workers: Annotated[int | None, typer.Option(help="processes (default: all cores)")] = None,
-    limit: Annotated[int | None, typer.Option(help="at most this many clips")] = None,
-    fps: Annotated[float, typer.Option(help="detection rate, Hz")] = 15.0,
-    width: Annotated[int, typer.Option(help="detection width, px")] = 640,
+    detector: Annotated[Detector, typer.Option(help="hand detector")] = "mediapipe",
+    hand: Annotated[Hand, typer.Option(help="acting hand")] = "right",
+    engine: Annotated[Engine, typer.Option(help="where the clips run")] = "local",
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="processes (default: all cores)")
+    ] = None,
+    limit: Annotated[int | None, typer.Option(min=1, help="at most this many clips")] = None,
+    fps: Annotated[float, typer.Option(min=1.0, help="detection rate, Hz")] = 15.0,
+    width: Annotated[int, typer.Option(min=16, help="detection width, px")] = 640,
     mapping: Annotated[Path | None, typer.Option(help="task mapping file")] = None,
     calibration: Annotated[Path | None, typer.Option(help="camera intrinsics file")] = None,
     min_duration: Annotated[float, typer.Option(help="shortest clip, s")] = 0.5,
     retry_failed: Annotated[bool, typer.Option(help="rerun clips that failed before")] = False,
-    seed: int = 0,
+    checkpoint_every: Annotated[
+        int, typer.Option(min=1, help="publish finished clips every N clips (and on a signal)")
+    ] = 16,
+    checkpoint_seconds: Annotated[
+        float, typer.Option(help="publish finished clips at least every S seconds")
+    ] = 30.0,
+    seed: Annotated[int, typer.Option(help="seed of the random choices (gravity random)")] = 0,
+    allow_mixed_sources: Annotated[
+        bool, typer.Option(ALLOW_MIXED, help="allow adding human clips to a robot-demo dataset")
+    ] = False,
 ) -> None:
-    """Videos + annotations -> robot-embodiment trajectories (resumable, parallel)."""
+    """Videos + annotations -> robot-embodiment trajectories (resumable, parallel; SIGTERM /
+    Ctrl-C publish what finished and exit 143 / 130, a rerun resumes). Exit 1 when no clip
+    succeeded, with the failure reasons."""
     from videodex.perception.filters import TrackConfig
     from videodex.retarget.pipeline import JobError
     from videodex.retarget.pipeline import retarget as run_retarget
@@ -147,18 +181,23 @@ def retarget(
     from videodex.video.lookup import VideoNotFoundError
     from videodex.video.tasks import TaskMappingError
 
+    common.out_folder(out)
+    common.check_sources(out, "human", allow_mixed_sources, "adding")
     try:
         cfg = ClipPipelineConfig(
-            robot=robot, gravity=gravity, camera=camera, detector=detector,
-            track=TrackConfig(side=None if hand == "any" else hand),
+            robot=embodiment, gravity=str(gravity), camera=str(camera), detector=str(detector),
+            track=TrackConfig(side=None if hand == "any" else str(hand)),
             decode=DecodeConfig(pre_roll_s=2.0, fps=fps, width=width),
             calibration=None if calibration is None else str(calibration), seed=seed,
-            wrist=WristConfig(scale_method=scale, odometry_scale=odometry_scale, anchor=anchor,
-                              robot_camera=resolve_camera(robot_camera)),
+            wrist=WristConfig(scale_method=str(metric_scale), odometry_scale=odometry_scale,
+                              cutoff_hz=cutoff_hz,
+                              anchor=str(anchor), robot_camera=resolve_camera(robot_camera)),
         )  # fmt: skip
-        s = run_retarget(videos, annotations, task, robot, out, gravity, engine, workers, limit,
+        s = run_retarget(videos, annotations, task, embodiment, out, str(gravity), str(engine),
+                         workers, limit,
                          config=cfg, mapping=mapping, min_duration=min_duration,
-                         retry_failed=retry_failed)  # fmt: skip
+                         retry_failed=retry_failed, flush_every=checkpoint_every,
+                         flush_seconds=checkpoint_seconds)  # fmt: skip
     except (JobError, AnnotationError, TaskMappingError, VideoNotFoundError, ValueError) as e:
         _fail(str(e))
     print(json.dumps({
@@ -167,3 +206,14 @@ def retarget(
         "frames_per_s": round(s.fps, 2) if math.isfinite(s.fps) else None,
         "report": None if s.report_md is None else str(s.report_md),
     }))  # fmt: skip
+    if s.selected == 0:
+        from videodex.video.tasks import explain_no_clips, load_task_clips
+
+        every = load_task_clips(annotations, None, mapping=mapping, min_duration=min_duration)
+        raise NothingDoneError(f"{annotations}: {explain_no_clips(every, task)}")
+    if s.ok == 0:
+        reasons = ", ".join(f"{r} {n}" for r, n in sorted(s.reasons.items(), key=lambda x: -x[1]))
+        raise NothingDoneError(
+            f"{out}: none of {s.selected} clips succeeded ({reasons or 'no reasons logged'}); "
+            f"see {s.report_md or out}"
+        )

@@ -8,7 +8,12 @@ from typing import Annotated
 
 import typer
 
+from videodex.cli import common
 from videodex.cli.common import fail as _fail
+from videodex.policy.config import Device
+
+Encoder = common.choice("videodex.policy.encoders.base", "EncoderName")
+Similarity = common.choice("videodex.policy.time_contrastive", "Similarity")
 
 
 def pretrain_visual(
@@ -25,26 +30,31 @@ def pretrain_visual(
         Path | None, typer.Option(help="CSV of clip windows: video,start,stop (s)")
     ] = None,
     synthetic: Annotated[
-        int, typer.Option(help="use N generated clips instead of videos (tries, tests)")
+        int, typer.Option(min=0, help="use N generated clips instead of videos (tries, tests)")
     ] = 0,
-    encoder: str = "resnet18",
+    encoder: Annotated[Encoder, typer.Option(help="visual backbone to train")] = "resnet18",
     init_weights: Annotated[Path | None, typer.Option(help="local weights to start from")] = None,
-    image_size: int = 64,
-    max_frames: Annotated[int, typer.Option(help="frames kept per clip (evenly spread)")] = 32,
-    steps: int = 300,
-    batch_clips: int = 16,
-    lr: float = 3e-4,
-    temperature: float = 0.1,
+    image_size: Annotated[int, typer.Option(min=8, help="encoder input size, px")] = 64,
+    max_frames: Annotated[
+        int, typer.Option(min=2, help="frames kept per clip (evenly spread)")
+    ] = 32,
+    steps: Annotated[int, typer.Option(min=1, help="optimiser steps")] = 300,
+    batch_clips: Annotated[int, typer.Option(min=1, help="clips per step")] = 16,
+    lr: Annotated[float, typer.Option(help="Adam learning rate")] = 3e-4,
+    temperature: Annotated[float, typer.Option(help="contrastive softmax temperature")] = 0.1,
     projection: Annotated[
-        int, typer.Option(help="width of the training-only projection head (0: none, as R3M)")
+        int,
+        typer.Option(min=0, help="width of the training-only projection head (0: none, as R3M)"),
     ] = 128,
-    similarity: Annotated[str, typer.Option(help="cosine | l2 (R3M)")] = "cosine",
+    similarity: Annotated[Similarity, typer.Option(help="l2: as R3M")] = "cosine",
     pos_window: Annotated[int, typer.Option(help="max frames between anchor and positive")] = 2,
     neg_gap: Annotated[int, typer.Option(help="min frames between anchor and negative")] = 6,
-    augment: Annotated[bool, typer.Option("--augment/--no-augment")] = True,
-    seed: int = 0,
-    device: str = "auto",
-    bf16: bool = False,
+    augment: Annotated[
+        bool, typer.Option("--augment/--no-augment", help="random crops and colour jitter")
+    ] = True,
+    seed: Annotated[int, typer.Option(help="initialisation, sampling and augmentation")] = 0,
+    device: Annotated[Device, typer.Option(help="where the network runs")] = Device.AUTO,
+    bf16: Annotated[bool, typer.Option(help="bf16 autocast (CUDA)")] = False,
     smoke: Annotated[
         bool, typer.Option(help="3 steps, tiny encoder at 32 px, 8 frames: the real path, fast")
     ] = False,
@@ -67,9 +77,10 @@ def pretrain_visual(
     sources = sum([bool(videos), clips_from is not None, clips_csv is not None, synthetic > 0])
     if sources != 1:
         _fail("give exactly one of: video paths, --clips-from DATASET, --clips-csv, --synthetic N")
+    common.out_folder(out)
     try:
         cfg = VisualPretrainConfig(
-            encoder=encoder,
+            encoder=str(encoder),
             init_weights=str(init_weights) if init_weights else None,
             image_size=image_size,
             steps=steps,
@@ -77,7 +88,7 @@ def pretrain_visual(
             lr=lr,
             temperature=temperature,
             projection=projection,
-            similarity=similarity,
+            similarity=str(similarity),
             pos_window=pos_window,
             neg_gap=neg_gap,
             augment=augment,

@@ -35,6 +35,8 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from videodex.errors import VideodexError
+
 CODEBASE_VERSION = "v3.0"
 CHUNKS_SIZE = 1000
 DATA_FILES_SIZE_IN_MB = 100
@@ -59,7 +61,7 @@ _ARROW_TYPES = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.in
 IMAGE_TYPE = pa.struct([("bytes", pa.binary()), ("path", pa.string())])  # datasets.Image
 
 
-class LeRobotError(ValueError):
+class LeRobotError(VideodexError, ValueError):
     """Base error of the LeRobot export/import (a bad input, file or folder)."""
 
 
@@ -224,11 +226,17 @@ def read_table(path: Path, columns: list[str], optional: tuple[str, ...] = ()) -
     """
     if not path.is_file():
         raise LeRobotFormatError(f"{path}: missing")
-    names = pq.read_schema(path).names
+    try:
+        names = pq.read_schema(path).names
+    except (pa.ArrowException, OSError) as e:  # truncated, or not parquet at all
+        raise LeRobotFormatError(f"{path}: unreadable parquet file ({e})") from e
     missing = [c for c in columns if c not in names]
     if missing:
         raise LeRobotFormatError(f"{path}: missing column(s) {missing}; it has {names}")
-    return pq.read_table(path, columns=columns + [c for c in optional if c in names])
+    try:
+        return pq.read_table(path, columns=columns + [c for c in optional if c in names])
+    except (pa.ArrowException, OSError) as e:
+        raise LeRobotFormatError(f"{path}: unreadable parquet file ({e})") from e
 
 
 # --------------------------------------------------------------------------- column mapping

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from videodex.errors import VideodexError
+
 N_STEPS = 200
 NOMINAL_WRIST = np.diag([1.0, -1.0, -1.0])
 """(3, 3) the nominal wrist rotation in the robot base frame, the one every trajectory's wrist
@@ -87,7 +89,7 @@ class Source(enum.StrEnum):
     GENERATED = "generated"  # procedurally generated (tests, toy data)
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(VideodexError, ValueError):
     """A trajectory whose arrays do not match the declared shapes, dtypes or embodiment."""
 
 

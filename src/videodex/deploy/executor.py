@@ -16,7 +16,9 @@ Steps:
    (as the simulator does), one command per tick, then the last target is held `settle` s.
    Every tick reads the state back, checks the drivers and the watchdog
    (`videodex.deploy.watchdog`: finite, fresh, tracking feedback; a loop on time), and records
-   it.
+   it. With `config.replan.every` K < 200 (closed loop, `videodex.deploy.replan`) a new image
+   is grabbed and a new plan predicted every K rows, spliced in and checked whole (step 3's
+   checks) before the first of its commands is sent; a replan that fails stops the robot.
 
 The one stop path: any error, violation, signal (`videodex.deploy.guard`: SIGINT, SIGTERM,
 SIGHUP, SIGQUIT, SIGPIPE, ...) or loss of the terminal sets the arm to its stop state and holds
@@ -48,6 +50,7 @@ from videodex.deploy.rate import RateLimiter
 from videodex.deploy.safety import SafetyLimits
 from videodex.deploy.watchdog import Watchdog
 from videodex.deploy.xarm import XArmConfig
+from videodex.sim.replan import ReplanConfig
 from videodex.sim.robot import hand_open
 
 log = logging.getLogger(__name__)
@@ -97,6 +100,9 @@ class DeployConfig:
     extrinsics: str | None = None
     camera_tolerance: tuple[float, float] = (0.03, 5.0)
     relax_on_stop: bool = False
+    # closed loop (`videodex.deploy.replan`): every `replan.every` rows (>= 200: open loop) a new
+    # image and plan, checked as the first one before any of it is sent
+    replan: ReplanConfig = dataclasses.field(default_factory=ReplanConfig)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "backend", Backend(self.backend))
@@ -290,7 +296,22 @@ def deploy(
                 robot.stop(relax=config.relax_on_stop)
                 return _finish(out, summary, plan, rec, config.plots, robot)
             summary["status"] = "moving"
-            _execute(robot, schedule, kin, config, rec, summary, guard)
+            replanner = None
+            if not config.replan.open_loop(len(plan.actions)):
+                from videodex.deploy.replan import Replanner
+
+                def grab() -> np.ndarray:
+                    return cam.capture(spec, sim_env, camera=policy_camera(predictor))
+
+                replanner = Replanner(predictor, config.replan, kin, plan, schedule, grab,
+                                      state.arm_q, state.hand_q, config.duration, config.rate_hz,
+                                      config.settle)  # fmt: skip
+            try:
+                _execute(robot, schedule, kin, config, rec, summary, guard, replanner)
+            finally:
+                if replanner is not None:
+                    plan = replanner.plan
+                    summary["replans"] = {"policy_calls": replanner.calls, "log": replanner.log}
             guard.stopping()
             robot.stop(relax=config.relax_on_stop)
             summary["status"] = "done"
@@ -350,6 +371,7 @@ def _execute(
     rec: record.Recording,
     summary: dict[str, Any],
     guard: StopGuard,
+    replanner=None,
 ) -> None:
     realtime = config.backend.real or (config.backend is Backend.DRY_RUN and config.realtime)
     watchdog = Watchdog(kin.embodiment, config.limits, paced=realtime)
@@ -363,9 +385,14 @@ def _execute(
     t0 = time.perf_counter()
     late = 0.0
     try:
+        state = None
         for k in range(n):
             if realtime:
                 guard.arm_timer(tick_limit, k)  # a tick that blocks is abandoned at the limit
+            # a replan (image, prediction, checks) runs inside its tick's time limit
+            update = None if replanner is None else replanner.at(k, state)
+            if update is not None:  # checked whole before any of its commands is sent
+                schedule = update[1]
             j = schedule.tick(k)
             arm, hand = schedule.arm[j], schedule.hand[j]
             with guard.io():  # a signal waits for the end of the tick's I/O

@@ -27,6 +27,7 @@ import enum
 import numpy as np
 
 from videodex.data.trajectory import Embodiment
+from videodex.errors import VideodexError
 
 ARM_DOF = 6
 
@@ -52,7 +53,7 @@ class Backend(enum.StrEnum):
         return Embodiment(default)
 
 
-class DeployError(RuntimeError):
+class DeployError(VideodexError, RuntimeError):
     """Base of every deployment error."""
 
 

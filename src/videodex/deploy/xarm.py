@@ -131,7 +131,10 @@ class XArm:
     def connect(self) -> None:
         """Connect; refuse on a pending error or warning (or clear it if configured); enable
         motion, servo mode, ready state."""
-        self.api.connect()
+        try:
+            self.api.connect()
+        except Exception as e:  # the SDK raises a bare Exception for a refused or lost socket
+            raise DriverError(f"xArm {self.cfg.ip}: cannot connect ({e})") from e
         if not self.api.connected:
             raise DriverError(f"xArm: cannot connect to {self.cfg.ip}")
         err, warn = self.pending_codes()

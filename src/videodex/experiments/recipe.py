@@ -19,9 +19,11 @@ from videodex.geometry.gravity import GravityMethod
 from videodex.geometry.scale import ScaleMethod
 from videodex.geometry.workspace import WristAnchor
 from videodex.policy.config import METHODS, ConfigError, Method
+from videodex.retarget.wrist import WristConfig
 from videodex.robots.cameras import DEFAULT_CAMERA, PolicyCamera
 
 DEFAULT_ENCODER = "resnet18"
+_WRIST_DEFAULTS = WristConfig()
 
 
 class Learner(enum.StrEnum):
@@ -55,12 +57,12 @@ class Recipe:
     encoder_init: EncoderInit = EncoderInit.VISUAL_PRIOR
     encoder_weights: str | None = None  # a local file, for encoder_init = file
     gravity: GravityMethod = GravityMethod.SURFACE  # of the human data (the paper's default)
-    # Metric scale of the human clips' camera track and the wrist low-pass cutoff. The paper
-    # keeps the odometry scale at 1 (fixed) and does not name a filter; measured on the demo's
-    # pick corpus against ground truth (40 clips, median): fixed / 3 Hz 124 mm, imu / 3 Hz 59 mm,
-    # imu / 1 Hz 51 mm wrist error, and the 1 Hz paths match the robot demos' length and jerk.
-    odometry_scale: ScaleMethod = ScaleMethod.IMU
-    wrist_cutoff_hz: float = 1.0
+    # Metric scale of the human clips' camera track and the wrist low-pass cutoff: the clip
+    # pipeline's own defaults (`retarget.wrist.WristConfig`, where the measurement behind them
+    # is), so `videodex retarget` and the experiments retarget alike. The paper keeps the scale
+    # at 1 (fixed) and names no filter (the appendix row VideoDex-PaperScale).
+    odometry_scale: ScaleMethod = _WRIST_DEFAULTS.scale_method
+    wrist_cutoff_hz: float = _WRIST_DEFAULTS.cutoff_hz
     human_task: Task | None = None  # pretrain on another task's human clips (Transfer)
     human_noise: float = 0.0  # std (m / rad / [0, 1]) of Gaussian noise on human trajectories
     demos_per_object: int | None = None  # Const-N: at most N robot demos per train object

@@ -16,12 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
+from videodex.errors import VideodexError
 from videodex.policy.visual_pretrain import FrameClips
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".webm")
 
 
-class VisualDataError(ValueError):
+class VisualDataError(VideodexError, ValueError):
     """No usable clips: missing paths, a bad clip list, or clips too short to train on."""
 
 

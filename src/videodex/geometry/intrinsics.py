@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from videodex.errors import VideodexError
 from videodex.geometry.errors import GeometryError
 
 # FACTS.md: GoPro (Hero 7, EPIC-KITCHENS) intrinsics found with COLMAP at 1920x1080.
@@ -22,7 +23,7 @@ GOPRO_FOCAL_PX = 2304.002572862
 GOPRO_SIZE = (1920, 1080)
 
 
-class IntrinsicsError(GeometryError):
+class IntrinsicsError(VideodexError, GeometryError):
     """Intrinsics that are missing a field, non-positive, or inconsistent."""
 
 

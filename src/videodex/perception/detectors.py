@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from videodex.errors import VideodexError
 from videodex.perception.keypoints import HandCandidate
 from videodex.video.decode import VideoInfo
 
@@ -37,7 +38,7 @@ class DetectorKind(enum.StrEnum):
     SYNTHETIC = "synthetic"  # ground truth written by the synthetic-video renderer
 
 
-class DetectorError(RuntimeError):
+class DetectorError(VideodexError, RuntimeError):
     """A detector that cannot run (backend missing, keypoint file missing or malformed)."""
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from videodex.data.trajectory import HandSide
+from videodex.errors import VideodexError
 
 N_KEYPOINTS = 21
 WRIST = 0
@@ -43,7 +44,7 @@ BONES: tuple[tuple[int, int], ...] = (
 )
 
 
-class KeypointFormatError(ValueError):
+class KeypointFormatError(VideodexError, ValueError):
     """Keypoint arrays or files of the wrong shape, keys or content."""
 
 

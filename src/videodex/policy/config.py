@@ -11,9 +11,10 @@ from pathlib import Path
 from typing import Any
 
 from videodex.data.trajectory import N_STEPS, WRIST_DIM, Embodiment
+from videodex.errors import VideodexError
 
 
-class ConfigError(ValueError):
+class ConfigError(VideodexError, ValueError):
     """A config value out of range or inconsistent with another."""
 
 

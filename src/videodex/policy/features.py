@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from videodex.data.atomic import atomic_open
+from videodex.errors import VideodexError
 from videodex.policy.encoders import Encoder
 
 log = logging.getLogger(__name__)
@@ -30,7 +31,7 @@ log = logging.getLogger(__name__)
 CACHE_VERSION = 1
 
 
-class FeatureError(ValueError):
+class FeatureError(VideodexError, ValueError):
     """Images or arguments that `compute_features` / `FeatureCache` cannot use."""
 
 

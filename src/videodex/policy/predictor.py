@@ -24,6 +24,8 @@ def check_batch(images, states, action_dim: int) -> tuple[np.ndarray, np.ndarray
         raise ValueError(f"images must be (B, H, W, 3) uint8, got {images.shape} {images.dtype}")
     if states.shape != (len(images), action_dim):
         raise ValueError(f"states must be ({len(images)}, {action_dim}), got {states.shape}")
+    if not np.isfinite(states).all():
+        raise ValueError("states hold NaN / inf values")
     return images, states
 
 
@@ -40,6 +42,7 @@ class PolicyPredictor:
     ) -> None:
         self.model = model.to(device).eval()
         self.stats, self.cfg, self.device, self.batch_size = stats, cfg, device, batch_size
+        self.info: checkpoint.CheckpointInfo | None = None  # set by `load`
 
     @classmethod
     def load(cls, path: str | Path, device: str = "auto") -> PolicyPredictor:
@@ -50,8 +53,15 @@ class PolicyPredictor:
         identity = EncoderIdentity.from_dict(blob["encoder_identity"])
         encoder = build_encoder(identity.name, **identity.arch_dict)
         model = TrajectoryPolicy(encoder, cfg)
-        model.load_state_dict(blob["model"])
-        return cls(model, blob["stats"], cfg, dev)
+        try:
+            model.load_state_dict(blob["model"])
+        except RuntimeError as e:  # torch lists every mismatched key: the first line says enough
+            raise checkpoint.CheckpointError(
+                f"{path}: weights do not fit the recorded architecture ({str(e).splitlines()[0]})"
+            ) from e
+        pred = cls(model, blob["stats"], cfg, dev)
+        pred.info = checkpoint.CheckpointInfo.of(path, blob)
+        return pred
 
     @torch.no_grad()
     def predict_batch(self, images: np.ndarray, states: np.ndarray) -> np.ndarray:

@@ -25,10 +25,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from videodex.errors import VideodexError
 from videodex.policy.config import Device
 
 
-class VisualPretrainError(ValueError):
+class VisualPretrainError(VideodexError, ValueError):
     """Frames, a config or an output folder that visual pretraining cannot use."""
 
 

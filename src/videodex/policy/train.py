@@ -20,8 +20,10 @@ import torch
 from tqdm import tqdm
 
 from videodex.data.atomic import atomic_write_csv
+from videodex.data.check import check_shards
 from videodex.data.stats import merge_stats
 from videodex.data.store import TrajectoryStore
+from videodex.errors import VideodexError
 from videodex.policy import checkpoint
 from videodex.policy.augment import build_augment, to_float
 from videodex.policy.config import ConfigError, PolicyConfig, TrainConfig, to_dict
@@ -37,7 +39,7 @@ from videodex.policy.train_data import (
 log = logging.getLogger(__name__)
 
 
-class TrainingDivergedError(RuntimeError):
+class TrainingDivergedError(VideodexError, RuntimeError):
     """The loss became NaN or inf."""
 
 
@@ -93,6 +95,7 @@ def train(
     for s in stores:
         if len(s) == 0:
             raise ConfigError(f"{s.root}: dataset is empty")
+        check_shards(s)  # a truncated or NaN shard named now, not as a NaN loss later
     embodiments = {s.info.embodiment for s in stores}
     if len(embodiments) != 1:
         raise ConfigError(f"datasets mix embodiments {sorted(e.value for e in embodiments)}")
@@ -106,6 +109,7 @@ def train(
     else:  # one normaliser for every method: the robot (fine-tuning) data alone
         stats = stages_in[-1][1].stats()
     datasets = {n: {"path": str(s.root), "fingerprint": s.fingerprint()} for n, s, _ in stages_in}
+    tasks = sorted(set(stages_in[-1][1].column("task")))  # what the final stage learned
     device = train_cfg.device.resolve()
 
     torch.manual_seed(train_cfg.seed)
@@ -209,6 +213,7 @@ def train(
                     stats=stats,
                     encoder_identity=identity,
                     embodiment=embodiment.value,
+                    tasks=tasks,
                     extra={
                         "resume_key": key,
                         "stage": nxt[0],
@@ -238,6 +243,7 @@ def train(
             stats=stats,
             encoder_identity=identity,
             embodiment=embodiment.value,
+            tasks=tasks,
             extra={"global_step": global_step, "final_loss": final_loss},
         )
         _write_metrics(metrics_path, rows)

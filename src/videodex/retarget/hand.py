@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from videodex.data.trajectory import Embodiment, HandSide
+from videodex.errors import VideodexError
 from videodex.retarget import gripper_map, hand_energy, hand_solver, human_hand
 from videodex.robots import leap_hand
 
@@ -68,7 +69,7 @@ class FilterKind(enum.StrEnum):
     ONE_EURO = "one_euro"  # Casiez et al. 2012: the cutoff rises with the speed
 
 
-class HandRetargetError(ValueError):
+class HandRetargetError(VideodexError, ValueError):
     """Unusable keypoints (invalid frames under `invalid="raise"`, or no valid frame at all), or a
     bad filter setting."""
 

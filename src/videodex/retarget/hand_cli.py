@@ -24,12 +24,13 @@ import numpy as np
 
 from videodex.data.atomic import atomic_open
 from videodex.data.trajectory import Embodiment, HandSide
+from videodex.errors import VideodexError
 from videodex.retarget import hand, human_hand
 
 PANEL = 480
 
 
-class RetargetCliError(ValueError):
+class RetargetCliError(VideodexError, ValueError):
     """Unreadable input or an unsupported output / render format."""
 
 

@@ -37,6 +37,7 @@ import torch
 from torch import Tensor, nn
 
 from videodex.data.atomic import atomic_open
+from videodex.errors import VideodexError
 from videodex.retarget import hand_energy, hand_prior, human_hand
 from videodex.retarget.hand_solver import EnergyProblem, torch_threads
 from videodex.robots import leap_hand
@@ -45,7 +46,7 @@ FORMAT = "videodex-hand-network/1"
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "data" / "leap_hand_mlp.pt"
 
 
-class HandNetworkError(ValueError):
+class HandNetworkError(VideodexError, ValueError):
     """A missing or foreign checkpoint, or inputs of the wrong shape."""
 
 

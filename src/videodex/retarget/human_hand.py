@@ -26,6 +26,7 @@ import dataclasses
 import numpy as np
 
 from videodex.data.trajectory import HandSide
+from videodex.errors import VideodexError
 
 N_KEYPOINTS = 21
 WRIST = 0
@@ -48,7 +49,7 @@ REFERENCE_HAND_SIZE = 0.0934  # m, mean |wrist - MCP_k| of the real hand in hand
 MIN_PALM_AREA_RATIO = 0.05  # |(i - w) x (p - w)| / size^2 below this: palm collapsed to a line
 
 
-class HandKeypointError(ValueError):
+class HandKeypointError(VideodexError, ValueError):
     """Keypoints of the wrong shape, or a clip without any usable frame."""
 
 

@@ -39,6 +39,7 @@ from videodex.geometry.workspace import sample_augmentation
 from videodex.perception.detect import detect_frames
 from videodex.perception.detectors import Detector, DetectorError, DetectorKind, make_detector
 from videodex.perception.filters import TrackConfig
+from videodex.retarget import defaults as clip_defaults
 from videodex.retarget import hand as hand_retarget
 from videodex.retarget.pipeline_wrist import (
     CameraMotion,
@@ -95,6 +96,9 @@ _VIDEO_REASONS = {
 }
 
 
+DEFAULT_GRAVITY = GravityMethod(clip_defaults.GRAVITY)  # retarget.defaults
+
+
 @dataclasses.dataclass(frozen=True)
 class ClipPipelineConfig:
     """Everything that decides a clip's episode (saved in each episode's provenance).
@@ -110,7 +114,7 @@ class ClipPipelineConfig:
     """
 
     robot: Embodiment = Embodiment.LEAP
-    gravity: GravityMethod = GravityMethod.VANISHING
+    gravity: GravityMethod = DEFAULT_GRAVITY
     camera: CameraMotion = CameraMotion.ODOMETRY
     detector: DetectorKind = DetectorKind.MEDIAPIPE
     detector_options: dict[str, Any] = dataclasses.field(default_factory=dict)

@@ -65,6 +65,7 @@ from videodex.geometry.workspace import (
     clip_to_box,
     world_to_robot,
 )
+from videodex.retarget import defaults as clip_defaults
 from videodex.robots.cameras import HEAD, TABLE_TOP_Z, CameraPose
 
 # The paper's 16 PnP points: MANO's wrist + 3 joints per finger, tips left out (MediaPipe ids).
@@ -89,6 +90,9 @@ class WristOutsideError(WristRetargetError):
 REACH = Workspace(centre=(0.45, 0.0, 0.34), size=(0.60, 0.80, 0.32), uniform_scale=True)
 
 
+DEFAULT_SCALE = ScaleMethod(clip_defaults.METRIC_SCALE)  # retarget.defaults
+
+
 @dataclasses.dataclass(frozen=True)
 class WristConfig:
     """pnp: PnP settings; keypoints: which of the 21 keypoints enter PnP (PAPER_16 or ALL_21);
@@ -110,9 +114,9 @@ class WristConfig:
     keypoints: tuple[int, ...] = ALL_21
     workspace: Workspace = dataclasses.field(default_factory=Workspace)
     n_steps: int = N_STEPS
-    cutoff_hz: float | None = 3.0
+    cutoff_hz: float | None = clip_defaults.CUTOFF_HZ  # the measured best (retarget.defaults)
     min_good_fraction: float = 0.5
-    scale_method: ScaleMethod = ScaleMethod.FIXED
+    scale_method: ScaleMethod = DEFAULT_SCALE
     odometry_scale: float = 1.0
     nominal_wrist: tuple[tuple[float, ...], ...] = tuple(map(tuple, NOMINAL_WRIST.tolist()))
     anchor: WristAnchor = WristAnchor.CAMERA

@@ -35,11 +35,13 @@ from typing import Any
 
 import numpy as np
 
+from videodex.errors import VideodexError
+
 GOPRO_CROP_FOVY = float(np.degrees(2 * np.arctan(540.0 / 2304.0)))  # 26.4 deg
 TABLE_TOP_Z = 0.12  # m, the table top in the robot base frame (the sim's table: sim.scene.TABLE_Z)
 
 
-class CameraError(ValueError):
+class CameraError(VideodexError, ValueError):
     """A camera name, pose or extrinsics file that cannot be used."""
 
 

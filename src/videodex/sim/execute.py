@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from videodex.data.trajectory import WRIST_DIM, Embodiment
+from videodex.errors import VideodexError
 from videodex.sim.ik import ArmIK, wrist_to_pose
 from videodex.sim.robot import hand_limits
 from videodex.sim.scene import TABLE_Z
@@ -30,7 +31,7 @@ WRIST_LOW = np.array([0.05, -0.5, TABLE_Z + 0.01])
 WRIST_HIGH = np.array([0.8, 0.5, 0.75])
 
 
-class ExecutionError(ValueError):
+class ExecutionError(VideodexError, ValueError):
     """Actions of the wrong shape or with NaN / inf values."""
 
 

@@ -15,6 +15,8 @@ import math
 import mujoco
 import numpy as np
 
+from videodex.errors import VideodexError
+
 
 class Split(enum.StrEnum):
     """Which object set and which locations: the training variants or the held-out ones."""
@@ -32,7 +34,7 @@ _TYPES = {
 }
 
 
-class ObjectSpecError(ValueError):
+class ObjectSpecError(VideodexError, ValueError):
     """An object variant with an unknown shape or impossible sizes."""
 
 

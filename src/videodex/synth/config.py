@@ -14,6 +14,7 @@ import enum
 from typing import Any
 
 from videodex.data.trajectory import HandSide, Task
+from videodex.errors import VideodexError
 
 # per task: (verb, verb_class, noun, noun_class, other nouns) - EPIC-100 class ids
 # (EPIC_100_verb_classes.csv / EPIC_100_noun_classes.csv) that `video.tasks` maps to the task
@@ -29,7 +30,7 @@ TASK_LABELS: dict[Task, tuple[str, int, str, int, tuple[tuple[str, int], ...]]] 
 SYNTH_TASKS: tuple[Task, ...] = tuple(TASK_LABELS)
 
 
-class SynthConfigError(ValueError):
+class SynthConfigError(VideodexError, ValueError):
     """Settings the renderer cannot use."""
 
 

@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 
 from videodex.data.trajectory import HandSide
+from videodex.errors import VideodexError
 
 # skin tones, linear RGB (light to dark), a small palette blended per person
 SKIN_TONES = np.array(
@@ -26,7 +27,7 @@ SKIN_TONES = np.array(
 )
 
 
-class PersonError(ValueError):
+class PersonError(VideodexError, ValueError):
     """Proportions outside the human range the renderer supports."""
 
 

@@ -54,6 +54,7 @@ from videodex.deploy.interface import Backend
 from videodex.deploy.leap import LeapConfig
 from videodex.deploy.safety import SafetyLimits
 from videodex.deploy.xarm import XArmConfig
+from videodex.errors import VideodexError
 from videodex.geometry.frames import W_FROM_LEVELLED
 from videodex.geometry.workspace import Workspace
 from videodex.perception.detectors import DetectorKind
@@ -61,7 +62,7 @@ from videodex.retarget.gripper_map import GripperMapConfig
 from videodex.retarget.hand import Method
 
 
-class TeleopConfigError(ValueError):
+class TeleopConfigError(VideodexError, ValueError):
     """Settings a teleoperation session cannot run with."""
 
 

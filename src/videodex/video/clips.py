@@ -18,11 +18,12 @@ from typing import Any
 import numpy as np
 
 from videodex.data.trajectory import Task
+from videodex.errors import VideodexError
 
 DEFAULT_BINS_S: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0, 60.0, math.inf)
 
 
-class ClipError(ValueError):
+class ClipError(VideodexError, ValueError):
     """A clip record with impossible fields (stop before start, negative times, no id)."""
 
 

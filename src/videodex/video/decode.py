@@ -27,8 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from videodex.errors import VideodexError
 
-class VideoError(ValueError):
+
+class VideoError(VideodexError, ValueError):
     """A video that cannot give the requested frames. `path` and `reason` say which and why."""
 
     def __init__(self, path: str | Path, reason: str) -> None:

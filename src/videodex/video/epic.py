@@ -22,6 +22,7 @@ import dataclasses
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
+from videodex.errors import VideodexError
 from videodex.video.clips import Clip
 
 VERB_CLASSES_FILE = "EPIC_100_verb_classes.csv"
@@ -38,7 +39,7 @@ REQUIRED_COLUMNS = (
 )
 
 
-class AnnotationError(ValueError):
+class AnnotationError(VideodexError, ValueError):
     """An annotation file that is missing, lacks a column, or holds an unparseable value."""
 
 
@@ -47,6 +48,8 @@ def parse_timestamp(text: str) -> float:
     parts = text.strip().split(":")
     if not 1 <= len(parts) <= 3 or any(p == "" for p in parts):
         raise ValueError(f"timestamp {text!r}: expected HH:MM:SS.ff")
+    if any(p.lstrip().startswith(("-", "+")) for p in parts):  # "-00:00:01" is not +1 s
+        raise ValueError(f"timestamp {text!r}: negative or signed")
     seconds = 0.0
     for p in parts:
         seconds = seconds * 60.0 + float(p)
@@ -86,7 +89,14 @@ def _open_rows(path: Path) -> Iterator[tuple[int, dict[str, str]]]:
         if reader.fieldnames is None:
             raise AnnotationError(f"{path}: empty file (no header)")
         yield 1, {name: name for name in reader.fieldnames}  # header, for column checks
+        n = len(reader.fieldnames)
         for row in reader:
+            if None in row or None in row.values():  # DictReader's fill for a short / long row
+                have = n - sum(v is None for v in row.values()) + len(row.get(None) or ())
+                raise AnnotationError(
+                    f"{path}:{reader.line_num}: {have} fields where the header has {n} "
+                    "(a truncated or malformed row)"
+                )
             yield reader.line_num, row
 
 
@@ -115,7 +125,14 @@ def read_segments(path: str | Path) -> list[EpicSegment]:
             f"{path}: not an EPIC-KITCHENS-100 segment file, missing columns {missing}"
         )
     out = []
+    seen: dict[str, int] = {}
     for line, row in rows:
+        nid = row["narration_id"]
+        if nid in seen:  # a clip's id becomes its episode id: two rows would clash in the store
+            raise AnnotationError(
+                f"{path}:{line}: narration_id {nid!r} repeats line {seen[nid]} (ids must be unique)"
+            )
+        seen[nid] = line
         field = "?"
         try:
             field = "start_timestamp"

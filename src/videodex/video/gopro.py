@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from videodex.errors import VideodexError
 from videodex.geometry.frames import A_FROM_CAMERA
 from videodex.video.gpmf import (
     GpmfError,
@@ -56,7 +57,7 @@ RAW_PAYLOAD_S = 1.001  # GoPro writes one GPMF payload per ~1.001 s (30000/1001 
 GRAV_WARN_DEG = 30.0  # accelerometer vs GRAV disagreement that means a wrong stored order
 
 
-class GoProError(ValueError):
+class GoProError(VideodexError, ValueError):
     """A GoPro file whose telemetry cannot be read."""
 
 

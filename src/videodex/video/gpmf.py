@@ -15,8 +15,10 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from videodex.errors import VideodexError
 
-class GpmfError(ValueError):
+
+class GpmfError(VideodexError, ValueError):
     """Bytes that are not well-formed GPMF."""
 
 

@@ -6,8 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
+from videodex.errors import VideodexError
 
-class ImageReadError(ValueError):
+
+class ImageReadError(VideodexError, ValueError):
     """An image file that is missing or cannot be decoded."""
 
 

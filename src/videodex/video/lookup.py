@@ -17,10 +17,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from videodex.errors import VideodexError
+
 VIDEO_EXTENSIONS = (".mp4", ".mkv", ".mov", ".avi", ".webm")
 
 
-class VideoNotFoundError(FileNotFoundError):
+class VideoNotFoundError(VideodexError, FileNotFoundError):
     """No video file for an id under the videos folder."""
 
 

@@ -33,11 +33,13 @@ import dataclasses
 import json
 import math
 import tomllib
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 from videodex.data.trajectory import PAPER_TASKS, Task
+from videodex.errors import VideodexError
 from videodex.video import epic
 from videodex.video.clips import Clip
 
@@ -56,7 +58,7 @@ EPIC100_NOUN_IDS = {
 }  # fmt: skip
 
 
-class TaskMappingError(ValueError):
+class TaskMappingError(VideodexError, ValueError):
     """A mapping that names an unknown task or class key, or a malformed mapping file."""
 
 
@@ -264,3 +266,20 @@ def load_task_clips(
 def counts_per_task(clips: Sequence[Clip]) -> dict[Task, int]:
     """Clips per paper task (0 where none)."""
     return {t: sum(1 for c in clips if c.task is t) for t in PAPER_TASKS}
+
+
+def explain_no_clips(clips: Sequence[Clip], task: Task | str | None) -> str:
+    """Why none of `clips` (every segment of a file, with its task or None) is of `task`, in
+    words: how many segments no task claims and their most common verbs (an unknown verb, or
+    a mapping without it), for the warning of a command that found nothing."""
+    if not clips:
+        return "the file holds no segments (in the duration range)"
+    free = Counter(c.verb or f"#{c.verb_class}" for c in clips if c.task is None)
+    verbs = ", ".join(f"{v} x{n}" for v, n in free.most_common(5))
+    free_txt = (
+        f"{sum(free.values())} of {len(clips)} segments match no task's rules (verbs: {verbs}); "
+        "a --mapping file can add rules"
+        if free
+        else f"all {len(clips)} segments are of other tasks"
+    )
+    return f"no segment of task {Task(task).value}: {free_txt}" if task else free_txt

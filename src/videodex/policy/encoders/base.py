@@ -21,6 +21,8 @@ from typing import Any, Self
 import torch
 from torch import Tensor, nn
 
+from videodex.errors import VideodexError
+
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
 
@@ -45,7 +47,7 @@ class WeightsFormat(enum.StrEnum):
     VIDEODEX = "videodex"
 
 
-class EncoderError(Exception):
+class EncoderError(VideodexError):
     """Base class of the encoder package's errors."""
 
 

@@ -10,16 +10,19 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import enum
+import math
 from typing import Any, ClassVar, Protocol
 
 import mujoco
 import numpy as np
 
 from videodex.data.trajectory import Embodiment, Task
+from videodex.errors import VideodexError
 from videodex.sim.objects import Split
 
 
-class SimError(ValueError):
+class SimError(VideodexError, ValueError):
     """A request the simulator cannot serve (unknown task, variant, split or engine)."""
 
 
@@ -53,6 +56,18 @@ class Episode:
             f"{self.task.value}-{self.embodiment.value}-{self.split.value}"
             f"-s{self.seed}-{self.index:05d}"
         )
+
+
+class PerturbKind(enum.StrEnum):
+    """How a perturbation test disturbs a task's main object: `shift` moves it (a teleport, at
+    rest), `nudge` gives it a horizontal velocity (it slides, rolls or tips on its own)."""
+
+    SHIFT = "shift"
+    NUDGE = "nudge"
+
+
+PERTURB_DEEP_CONTACT = 0.004  # m: a penetration deeper than this after a shift is a collision
+GRAVITY = 9.81  # m/s^2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,3 +143,100 @@ class SimTask(abc.ABC):
         from videodex.sim.robot import home_wrist
 
         return home_wrist(embodiment)
+
+    # the body a perturbation test moves (free body or mocap; see `perturb`)
+    perturb_body: ClassVar[str] = "object"
+
+    def perturb(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        state: dict[str, Any],
+        displacement: np.ndarray,
+        kind: PerturbKind | str = PerturbKind.SHIFT,
+    ) -> dict[str, float]:
+        """Disturb the task's main object (`perturb_body`) mid-episode; the caller steps on.
+
+        displacement: (2,) m in the table plane (base frame x, y). `shift`: the body moves by it
+        and comes to rest (a free body's velocity is zeroed; a mocap body is moved). If the
+        moved body would penetrate something (the hand, a container's wall) by more than
+        `PERTURB_DEEP_CONTACT`, the direction is turned in steps of 45 deg (same length) until it
+        does not; the first direction is kept if none is free. `nudge`: a free body gets the
+        horizontal velocity that slides it `|displacement|` against Coulomb friction
+        (v = sqrt(2 mu g d), mu its largest geom friction); rolling objects go further. A mocap
+        body (immovable, kinematic) cannot be nudged: it is shifted. Runs mj_forward.
+
+        Returns what was done: dx, dy (m, the applied direction), speed (m/s, nudge) and tries.
+        Tasks whose main object is not a body named "object" set `perturb_body`; tasks whose
+        object is not one rigid body override this method.
+        """
+        kind = PerturbKind(kind)
+        d = np.asarray(displacement, float).reshape(2)
+        body = model.body(self.perturb_body)
+        mocap = int(model.body_mocapid[body.id])
+        jnt = int(model.body_jntadr[body.id])
+        free = jnt >= 0 and model.jnt_type[jnt] == mujoco.mjtJoint.mjJNT_FREE
+        if mocap < 0 and not free:
+            raise SimError(
+                f"task {self.task.value}: perturb_body {self.perturb_body!r} is neither a free nor "
+                "a mocap body; override SimTask.perturb"
+            )
+        if kind is PerturbKind.NUDGE and free:
+            gids = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body.id]
+            mu = float(max((model.geom_friction[g, 0] for g in gids), default=1.0))
+            dist = float(np.linalg.norm(d))
+            speed = math.sqrt(2.0 * mu * GRAVITY * dist)
+            dof = int(model.jnt_dofadr[jnt])
+            data.qvel[dof : dof + 2] = speed * d / max(dist, 1e-12)
+            mujoco.mj_forward(model, data)
+            return {"dx": float(d[0]), "dy": float(d[1]), "speed": speed, "tries": 1.0}
+        adr = int(model.jnt_qposadr[jnt]) if free else -1
+        xy0 = (data.qpos[adr : adr + 2] if free else data.mocap_pos[mocap, :2]).copy()
+        c45 = math.sqrt(0.5)
+        turn = np.array([[c45, -c45], [c45, c45]])  # 45 deg about z
+        step, tries, free_found = d.copy(), 0, False
+        while tries < 8 and not free_found:
+            tries += 1
+            self._set_xy(model, data, adr, mocap, xy0 + step)
+            free_found = not _deep_contact(model, data, body.id)
+            if not free_found:
+                step = turn @ step
+        if not free_found:
+            step = d
+            self._set_xy(model, data, adr, mocap, xy0 + step)
+        if free:
+            dof = int(model.jnt_dofadr[jnt])
+            data.qvel[dof : dof + 6] = 0.0
+        mujoco.mj_forward(model, data)
+        return {"dx": float(step[0]), "dy": float(step[1]), "speed": 0.0, "tries": float(tries)}
+
+    @staticmethod
+    def _set_xy(model, data, qadr: int, mocap: int, xy: np.ndarray) -> None:
+        if qadr >= 0:
+            data.qpos[qadr : qadr + 2] = xy
+        else:
+            data.mocap_pos[mocap, :2] = xy
+        mujoco.mj_forward(model, data)
+
+
+def _subtree(model: mujoco.MjModel, root: int) -> set[int]:
+    out = {root}
+    for b in range(root + 1, model.nbody):
+        if model.body_parentid[b] in out:
+            out.add(b)
+    return out
+
+
+def _deep_contact(model: mujoco.MjModel, data: mujoco.MjData, root: int) -> bool:
+    """Whether a geom of `root`'s subtree penetrates a geom outside it by more than
+    `PERTURB_DEEP_CONTACT` (after mj_forward)."""
+    bodies = _subtree(model, root)
+    for i in range(data.ncon):
+        c = data.contact[i]
+        g1, g2 = int(c.geom[0]), int(c.geom[1])
+        if g1 < 0 or g2 < 0:
+            continue
+        inside = (model.geom_bodyid[g1] in bodies, model.geom_bodyid[g2] in bodies)
+        if inside[0] != inside[1] and c.dist < -PERTURB_DEEP_CONTACT:
+            return True
+    return False

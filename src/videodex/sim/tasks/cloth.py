@@ -276,6 +276,8 @@ class ClothTask(SimTask):
     settle: ClassVar[float] = 0.5
     train_variants = CLOTH_TRAIN
     test_variants = CLOTH_TEST
+    # the grip tab: the cloth's vertices are its children, so moving it moves the whole cloth
+    perturb_body: ClassVar[str] = PREFIX + TAB_NAME
     start_on_plate: ClassVar[bool] = False
     overshoot: ClassVar[tuple[float, float]] = (0.02, 0.04)  # m, pull the tab this much further
     leap_hook: ClassVar[bool] = True  # LEAP: hook the tab (True) or grasp and lift it (False)

@@ -178,6 +178,7 @@ class OpenTask(SimTask):
     duration: ClassVar[float] = 8.0
     train_variants = DRAWER_TRAIN
     test_variants = DRAWER_TEST
+    perturb_body: ClassVar[str] = CABINET  # a mocap body: a nudge shifts it
     hook_offsets: ClassVar[tuple[float, float]] = (0.05, 0.07)  # m: palm-side, below the MCPs
     # LEAP: reach a via pose first, `leap_via_height` (m) over the approach point and turned
     # `leap_via_roll` (rad) about the pulling direction, then turn upright and come down (None:
