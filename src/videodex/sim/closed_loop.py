@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 
 from videodex.data.predictor import Predictor
-from videodex.data.trajectory import WRIST_DIM, Embodiment
+from videodex.data.trajectory import WRIST_DIM, Embodiment, Task
 from videodex.robots.cameras import PolicyCamera
 from videodex.sim import perturb as pt
 from videodex.sim.evaluate import EVAL_SEED, VIDEO_SIZE, EpisodeOutcome, EvalResult
@@ -212,7 +212,7 @@ class ClosedLoopResult(EvalResult):
 
 def evaluate_closed_loop(
     predictor: Predictor,
-    task: str,
+    task: Task | str,
     split: Split | str = Split.TEST,
     episodes: int = 50,
     seed: int = EVAL_SEED,
