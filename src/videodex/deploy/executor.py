@@ -315,7 +315,7 @@ def deploy(
             guard.stopping()
             robot.stop(relax=config.relax_on_stop)
             summary["status"] = "done"
-            summary["stop"] = _stop_record(config, guard, len(rec), "the plan finished")
+            summary["stop"] = stop_record(config, guard, len(rec), "the plan finished")
             if sim_env is not None and config.backend is Backend.SIM:
                 summary["sim_success"] = bool(sim_env.success())
             return _finish(out, summary, plan, rec, config.plots, robot)
@@ -336,7 +336,7 @@ def deploy(
             else:
                 summary["status"] = "refused"
             summary["reason"] = f"{type(exc).__name__}: {exc}"
-            summary["stop"] = _stop_record(config, guard, len(rec), summary["reason"], exc)
+            summary["stop"] = stop_record(config, guard, len(rec), summary["reason"], exc)
             _finish(out, summary, plan, rec, config.plots, robot)
             raise
         finally:
@@ -346,10 +346,9 @@ def deploy(
                 sim_env.close()
 
 
-def _stop_record(
-    config: DeployConfig, guard: StopGuard, ticks: int, cause: str, exc=None
-) -> dict[str, Any]:
-    """What the report says about the stop: why, after how many ticks, the hand, the signals."""
+def stop_record(config: Any, guard: StopGuard, ticks: int, cause: str, exc=None) -> dict[str, Any]:
+    """What the report says about the stop: why, after how many ticks, the arm, the hand, the
+    signals. config: any run config with `backend.real` and `relax_on_stop` (deploy, teleop)."""
     sig = getattr(exc, "signal", None)
     if isinstance(exc, KeyboardInterrupt):
         sig = "SIGINT"

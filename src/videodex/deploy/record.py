@@ -173,11 +173,17 @@ def write_report(out_dir: str | Path, summary: dict[str, Any]) -> Path:
             f"- rate: {timing.get('achieved_hz', float('nan')):.1f} Hz achieved, max lateness "
             f"{1000 * timing.get('max_lateness_s', 0.0):.1f} ms, overruns {timing.get('overruns', 0)}"
         )
+    return finish_report(out, lines, summary, "tracking")
+
+
+def finish_report(out: Path, lines: list[str], summary: dict[str, Any], title: str) -> Path:
+    """Append the tracking table (`summary["tracking"]`) and the run's files to a report's
+    lines and write `out/report.md` (deploy and teleop)."""
     err = summary.get("tracking") or {}
     if err:
         lines += [
             "",
-            "| tracking | max | mean |",
+            f"| {title} | max | mean |",
             "|---|---|---|",
             f"| arm (rad) | {err['arm_max_rad']:.4f} | {err['arm_mean_rad']:.4f} |",
             f"| hand | {err['hand_max']:.4f} | {err['hand_mean']:.4f} |",

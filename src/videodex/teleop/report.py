@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from videodex.data.atomic import atomic_open, atomic_write_csv, atomic_write_text
+from videodex.deploy.record import finish_report
 
 SCALARS = ("t", "hand_seen", "recording", "latency_ms", "detect_ms", "map_ms", "command_ms",
            "record_ms", "opening", "curl", "wrist_speed", "finger_speed")  # fmt: skip
@@ -137,18 +138,4 @@ def write_report(out_dir: str | Path, summary: dict[str, Any]) -> Path:
             lines.append(f"- dropped: from {d['t_start']:.2f} s: {d['reason']}")
         if not demos.get("saved") and not demos.get("dropped"):
             lines.append("- none recorded")
-    err = summary.get("tracking") or {}
-    if err:
-        lines += [
-            "",
-            "| tracking (measured - commanded) | max | mean |",
-            "|---|---|---|",
-            f"| arm (rad) | {err['arm_max_rad']:.4f} | {err['arm_mean_rad']:.4f} |",
-            f"| hand | {err['hand_max']:.4f} | {err['hand_mean']:.4f} |",
-        ]
-    files = [f for f in summary.get("files", []) if f]
-    if files:
-        lines += ["", "Files: " + ", ".join(f"[{Path(f).name}]({Path(f).name})" for f in files)]
-    path = out / "report.md"
-    atomic_write_text(path, "\n".join(lines) + "\n")
-    return path
+    return finish_report(out, lines, summary, "tracking (measured - commanded)")

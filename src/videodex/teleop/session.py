@@ -35,7 +35,7 @@ import numpy as np
 
 from videodex.data.trajectory import Embodiment
 from videodex.deploy import camera as cam
-from videodex.deploy.executor import DeployConfig, make_robot
+from videodex.deploy.executor import DeployConfig, make_robot, stop_record
 from videodex.deploy.guard import Interrupted, StopGuard
 from videodex.deploy.interface import Backend, Robot
 from videodex.deploy.planner import Kinematics
@@ -113,20 +113,6 @@ def _deploy_config(config: TeleopConfig, rate_hz: float) -> DeployConfig:
                         relax_on_stop=config.relax_on_stop)  # fmt: skip
 
 
-def _stop_record(config: TeleopConfig, guard: StopGuard, ticks: int, cause: str, exc=None):
-    sig = getattr(exc, "signal", None)
-    if isinstance(exc, KeyboardInterrupt):
-        sig = "SIGINT"
-    return {
-        "cause": cause,
-        "signal": sig,
-        "after_ticks": ticks,
-        "arm": "stop state" if config.backend.real else "held where it is",
-        "hand": "relaxed" if config.relax_on_stop else "held at its last target",
-        "signals_received": list(guard.received),
-    }
-
-
 def teleop(
     config: TeleopConfig,
     out_dir: str | Path,
@@ -160,7 +146,7 @@ def teleop(
             if recorder is not None and recorder.recording:
                 recorder.stop(parts["last_t"], "end of the source")
             summary["status"] = "done"
-            summary["stop"] = _stop_record(config, guard, len(rec), "the source ended")
+            summary["stop"] = stop_record(config, guard, len(rec), "the source ended")
             if config.backend is Backend.SIM:
                 summary["sim_success"] = bool(parts["sim_env"].success())
             return _finish(out, summary, frames, rec, parts)
@@ -178,7 +164,7 @@ def teleop(
                 interrupted = isinstance(exc, Interrupted | KeyboardInterrupt)
                 summary["status"] = "interrupted" if interrupted else "refused"
             summary["reason"] = f"{type(exc).__name__}: {exc}"
-            summary["stop"] = _stop_record(config, guard, len(rec), summary["reason"], exc)
+            summary["stop"] = stop_record(config, guard, len(rec), summary["reason"], exc)
             if parts.get("recorder") is not None:
                 parts["recorder"].abort(f"session stopped: {summary['reason']}")
             _finish(out, summary, frames, rec, parts)
