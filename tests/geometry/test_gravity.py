@@ -158,11 +158,11 @@ def test_surface_gravity_ignores_a_dominant_wall_and_uses_a_mask():
     R_true = camera_pose(15.0)
     depth = floor_depth(R_true, wall_x=3.0)  # mostly wall
     fit = floor_normal_from_depth(depth, CAM)
-    assert np.degrees(np.arccos(fit.normal @ up_in_camera(R_true))) < 0.5
+    assert np.degrees(np.arccos(np.clip(fit.normal @ up_in_camera(R_true), -1, 1))) < 0.5
     mask = np.zeros(depth.shape, bool)
     mask[-60:] = True
     fit2 = floor_normal_from_depth(depth, CAM, mask=mask)
-    assert np.degrees(np.arccos(fit2.normal @ up_in_camera(R_true))) < 0.5
+    assert np.degrees(np.arccos(np.clip(fit2.normal @ up_in_camera(R_true), -1, 1))) < 0.5
     assert fit.d == pytest.approx(1.4, rel=1e-3)  # camera height above the floor
 
 
