@@ -13,8 +13,8 @@ $(STAMP): requirements.lock pyproject.toml
 	@echo ">> bootstrapping $(VENV) from requirements.lock"
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps -r requirements.lock
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(PY) -m pip install --quiet --quiet --disable-pip-version-check --no-deps -r requirements.lock
+	$(PY) -m pip install --quiet --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(PY) -c "import videodex, torch, numpy; print('videodex', videodex.__version__, 'torch', torch.__version__, 'numpy', numpy.__version__)"
 	touch $(STAMP)
 
