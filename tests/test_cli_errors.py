@@ -13,7 +13,9 @@ from typer.testing import CliRunner
 
 from videodex.cli import app
 from videodex.data import toy
+from videodex.data.lerobot import export_lerobot
 from videodex.data.stats import NormStats
+from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import Embodiment, Source
 from videodex.policy import checkpoint
 from videodex.policy.config import PolicyConfig, TrainConfig
@@ -22,7 +24,6 @@ from videodex.policy.networks import TrajectoryPolicy
 from videodex.video.images import write_image
 
 runner = CliRunner()
-EXAMPLE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lerobot_example"
 EPIC_HEADER = (
     "narration_id,participant_id,video_id,narration_timestamp,start_timestamp,stop_timestamp,"
     "start_frame,stop_frame,narration,verb,verb_class,noun,noun_class,all_nouns,all_noun_classes"
@@ -84,8 +85,8 @@ def w(tmp_path_factory) -> dict[str, str]:
     }.items():
         f[name] = root / f"{name}.csv"
         f[name].write_text(f"{EPIC_HEADER}\n{body}\n")
-    f["lerobot_broken"] = root / "lerobot"  # lerobot's own example, its data parquet cut short
-    shutil.copytree(EXAMPLE, f["lerobot_broken"])
+    f["lerobot_broken"] = root / "lerobot"  # a LeRobot v3.0 export, its data parquet cut short
+    export_lerobot(TrajectoryStore(f["ds"]), f["lerobot_broken"])
     data = f["lerobot_broken"] / "data" / "chunk-000" / "file-000.parquet"
     data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
     return {k: str(v) for k, v in f.items()}

@@ -43,7 +43,7 @@ def _expert_grasp_rotations(n: int = 6) -> list[np.ndarray]:
 @pytest.mark.slow
 def test_a_human_top_grasp_has_the_experts_rotation(tmp_path):
     cfg = SynthConfig(size=(192, 108), action_s=2.0, segmentation=False)
-    corpus = render_corpus("pick", 8, 3, tmp_path / "c", cfg, progress=False)
+    corpus = render_corpus("pick", 12, 3, tmp_path / "c", cfg, progress=False)
     pipe = ClipPipelineConfig(detector="synthetic", gravity="imu",
                               wrist=WristConfig(scale_method="imu"))  # fmt: skip
     retarget(corpus.videos, corpus.annotations, "pick", out_dataset=tmp_path / "ds", workers=1,
