@@ -10,6 +10,7 @@ from videodex.data.trajectory import N_STEPS
 from videodex.deploy.planner import Kinematics
 from videodex.deploy.safety import SafetyLimits
 from videodex.geometry.intrinsics import gopro_default
+from videodex.geometry.signal import OneEuroFilter
 from videodex.retarget import gripper_map
 from videodex.sim.ik import wrist_to_pose
 from videodex.sim.robot import hand_open, home_wrist
@@ -22,7 +23,7 @@ from videodex.teleop.config import (
     WristMapConfig,
 )
 from videodex.teleop.demos import DemoClock, DemoRecorder, EventKind
-from videodex.teleop.filters import GripperHysteresis, OneEuroFilter
+from videodex.teleop.filters import GripperHysteresis
 from videodex.teleop.motion import CommandChecker, CommandRefused, MotionLimiter
 from videodex.teleop.wrist import WristMapper, wrist_in_camera
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from videodex.data.trajectory import Embodiment, HandSide
 from videodex.errors import VideodexError
+from videodex.geometry.signal import OneEuroFilter
 from videodex.retarget import gripper_map, hand_energy, hand_solver, human_hand
 from videodex.robots import leap_hand
 
@@ -110,26 +111,20 @@ class CausalFilter:
 
     def reset(self) -> None:
         self._y: np.ndarray | None = None
-        self._dy: np.ndarray | None = None
-
-    def _alpha(self, cutoff: np.ndarray | float) -> np.ndarray | float:
-        tau = 1.0 / (2 * np.pi * cutoff)
-        return 1.0 / (1.0 + tau * self.cfg.fps)
+        self._euro = OneEuroFilter(self.cfg)
+        self._k = 0  # samples seen: the One-Euro filter's clock is k / fps
 
     def step(self, x: np.ndarray) -> np.ndarray:
         """x: (D,) -> (D,) filtered (the first sample passes unchanged)."""
         x = np.asarray(x, dtype=np.float64)
         cfg = self.cfg
+        if cfg.kind is FilterKind.ONE_EURO:
+            self._k += 1
+            return self._euro(x, (self._k - 1) / cfg.fps)
         if self._y is None or cfg.kind is FilterKind.NONE:
-            self._y, self._dy = x.copy(), np.zeros_like(x)
+            self._y = x.copy()
             return x.copy()
-        if cfg.kind is FilterKind.EXPONENTIAL:
-            self._y = self._y + cfg.alpha * (x - self._y)
-        else:
-            dx = (x - self._y) * cfg.fps
-            self._dy = self._dy + self._alpha(cfg.d_cutoff_hz) * (dx - self._dy)
-            a = self._alpha(cfg.min_cutoff_hz + cfg.beta * np.abs(self._dy))
-            self._y = self._y + a * (x - self._y)
+        self._y = self._y + cfg.alpha * (x - self._y)
         return self._y.copy()
 
 

@@ -27,12 +27,12 @@ import numpy as np
 
 from videodex.data.trajectory import Embodiment
 from videodex.deploy.planner import Kinematics
+from videodex.geometry.signal import OneEuroFilter
 from videodex.perception.detectors import Detector
 from videodex.perception.filters import TrackConfig, select_hands
 from videodex.perception.keypoints import Quality
 from videodex.sim.ik import wrist_to_pose
 from videodex.teleop.config import TeleopConfig
-from videodex.teleop.filters import OneEuroFilter
 from videodex.teleop.fingers import HandMapper
 from videodex.teleop.motion import segment_free
 from videodex.teleop.wrist import WristMapper, camera_intrinsics, hand_rotation, wrist_in_camera
