@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from videodex import engine
 from videodex.data.trajectory import Task
 from videodex.experiments import ray_cells
 from videodex.experiments.cache import StageCache
@@ -35,11 +36,11 @@ def _closed_port() -> int:
 
 def test_a_dead_address_is_refused_in_one_line():
     port = _closed_port()
-    with pytest.raises(ray_cells.ClusterError, match=rf"127.0.0.1:{port}: no Ray cluster") as e:
-        ray_cells.check_address(f"127.0.0.1:{port}", timeout_s=1.0)
+    with pytest.raises(engine.ClusterError, match=rf"127.0.0.1:{port}: no Ray cluster") as e:
+        engine.check_address(f"127.0.0.1:{port}", timeout_s=1.0)
     assert "\n" not in str(e.value)
-    with pytest.raises(ray_cells.ClusterError, match="HOST:PORT"):
-        ray_cells.check_address("nowhere")
+    with pytest.raises(engine.ClusterError, match="HOST:PORT"):
+        engine.check_address("nowhere")
 
 
 def _die_once(marker: str, value: int) -> int:

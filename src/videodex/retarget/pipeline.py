@@ -31,7 +31,6 @@ import json
 import math
 import multiprocessing
 import os
-import tempfile
 import time
 from collections import Counter
 from collections.abc import Iterable, Iterator
@@ -41,6 +40,7 @@ from typing import Any
 from videodex.data.atomic import environment
 from videodex.data.store import DatasetError, TrajectoryStore
 from videodex.data.trajectory import Embodiment, Task
+from videodex.engine import init_ray
 from videodex.geometry.gravity import GravityMethod
 from videodex.parallel_guard import (
     JobInterrupted,
@@ -194,14 +194,8 @@ def _require_ray():
 
 def _ray(clips: list[Clip], cfg: ClipPipelineConfig, workers: int) -> Iterator[ClipResult]:
     """The same per-clip function as Ray tasks (RAY_ADDRESS picks a cluster, else local)."""
-    ray = _require_ray()
-    if not ray.is_initialized():
-        # A local instance when no cluster address is set (RAY_ADDRESS joins an existing one).
-        # Its session files go to a temp dir of our own; auth is off for a local instance.
-        os.environ.setdefault("RAY_AUTH_MODE", "disabled")
-        tmp = Path(tempfile.gettempdir()) / f"videodex-ray-{os.getuid()}"
-        ray.init(num_cpus=workers or None, ignore_reinit_error=True, log_to_driver=False,
-                 include_dashboard=False, _temp_dir=str(tmp))  # fmt: skip
+    _require_ray()
+    ray = init_ray(None, workers or None)
     task = ray.remote(num_cpus=1)(process_clip)
     cfg_ref = ray.put(cfg)
     pending = {task.remote(c, cfg_ref): c for c in clips}

@@ -137,12 +137,11 @@ def _run_ray(jobs: list[EpisodeJob], workers: int) -> list[EpisodeOutcome]:
             "engine='ray' needs the `ray` package, which is not installed here "
             "(pip install 'ray[default]'); use engine='local' (a process pool) instead"
         )
-    import ray
+    from videodex.engine import init_ray
 
     if not jobs:
         return []
-    if not ray.is_initialized():  # a cluster the caller connected to is used as it is
-        ray.init(ignore_reinit_error=True, num_cpus=max(1, workers), include_dashboard=False)
+    ray = init_ray(None, max(1, workers))  # a cluster the caller connected to is used as it is
     remote = ray.remote(run_episode)
     return ray.get([remote.remote(j) for j in jobs])
 
