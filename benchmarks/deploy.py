@@ -28,7 +28,7 @@ from videodex.deploy.leap import LeapConfig, LeapHand
 from videodex.deploy.planner import Kinematics, make_plan
 from videodex.deploy.safety import SafetyLimits
 from videodex.deploy.sim_robot import SimRobot, make_sim_env
-from videodex.sim.robot import hand_open, home_wrist
+from videodex.robots.assembly import hand_open, home_wrist
 
 
 def _median_ms(fn, repeats: int, warmup: int = 3) -> float:

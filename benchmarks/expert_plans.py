@@ -3,7 +3,7 @@
 For each task x embodiment x split cell, episodes 0 .. N-1 of the collection seed are reset in
 their world and the expert planned from the reset state, exactly as `sim.evaluate` does. The
 SHA-256 covers, per episode, the reset start state, the expert's wrist + hand plan and the arm
-joint targets that `sim.execute.plan` solves from it by IK, so a refactor that changes a robot
+joint targets that `robots.joint_plan.plan` solves from it by IK, so a refactor that changes a robot
 model, the IK, a task's sampling or an expert by one bit changes the digest of its cell. With
 `--rollout` the digest also covers the final physics state after executing the plan.
 
@@ -29,7 +29,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 
 from videodex.data.trajectory import Embodiment, Task
-from videodex.sim import execute
+from videodex.robots import joint_plan
 from videodex.sim.env import SimEnv
 from videodex.sim.objects import Split
 from videodex.sim.tasks import expert_rng, get_task, make_episodes, registered
@@ -46,7 +46,7 @@ def cell_digest(task: Task, emb: Embodiment, split: Split, n: int, seed: int, ro
         plan = impl.expert(ep, impl.variant(ep.variant), np.asarray(start), expert_rng(ep))
         actions = np.concatenate([plan.wrist, plan.hand], axis=1).astype(np.float32)
         arm = env.data.qpos[env.arm_qadr].copy()
-        joints = execute.plan(env.ik, actions, env.embodiment, arm)
+        joints = joint_plan.plan(env.ik, actions, env.embodiment, arm)
         for a in (start, actions, joints.arm, joints.hand):
             h.update(np.ascontiguousarray(a).tobytes())
         if rollout:

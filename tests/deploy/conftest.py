@@ -14,7 +14,7 @@ from videodex.policy import checkpoint
 from videodex.policy.config import PolicyConfig, TrainConfig
 from videodex.policy.encoders import build_encoder
 from videodex.policy.networks import TrajectoryPolicy
-from videodex.sim.robot import hand_open, home_wrist
+from videodex.robots.assembly import hand_open, home_wrist
 
 
 def make_checkpoint(

@@ -22,7 +22,7 @@ from videodex.deploy.robots import XArmRobot
 from videodex.deploy.safety import SafetyLimits, WorkspaceViolation
 from videodex.deploy.xarm import XArm, XArmConfig, XArmGripper
 from videodex.policy.predictor import PolicyPredictor
-from videodex.sim.robot import hand_open, home_wrist
+from videodex.robots.assembly import hand_open, home_wrist
 from videodex.video.images import write_image
 
 NO = lambda _prompt: False  # noqa: E731

@@ -10,7 +10,7 @@ from videodex.cli import app
 from videodex.deploy import camera
 from videodex.deploy.interface import Backend, DeployError, check_targets
 from videodex.deploy.rate import RateLimiter
-from videodex.sim.robot import hand_open, home_wrist
+from videodex.robots.assembly import hand_open, home_wrist
 from videodex.video.images import write_image
 
 

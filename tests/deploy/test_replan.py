@@ -10,7 +10,7 @@ from videodex.deploy import leap
 from videodex.deploy.executor import deploy
 from videodex.deploy.interface import DeployError
 from videodex.deploy.safety import SafetyLimits, SafetyViolation, WorkspaceViolation
-from videodex.sim.replan import ReplanConfig
+from videodex.policy.replan import ReplanConfig
 
 EVERY = 50  # rows 50, 100, 150 of 200; 1 s at 50 Hz: 51 ticks, the first replan at tick 13
 # 200 rows in 1 s: finite differences of the IK path at 5 ms need the watchdog tests' loose

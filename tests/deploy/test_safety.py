@@ -12,8 +12,8 @@ from videodex.data.trajectory import Embodiment
 from videodex.deploy import safety
 from videodex.deploy.interface import RobotState
 from videodex.deploy.planner import Kinematics, make_plan
-from videodex.sim.robot import hand_open, home_wrist
-from videodex.sim.xarm import UPPER
+from videodex.robots.assembly import hand_open, home_wrist
+from videodex.robots.xarm import UPPER
 
 LIMITS = safety.SafetyLimits()
 T = 200
@@ -154,7 +154,7 @@ def test_table_collisions(kin):
     checker = safety.CollisionChecker("leap", (k.home_q, hand_open("leap")), strict)
     low = home_wrist(Embodiment.LEAP)
     low[2] = 0.215  # the thumb about 1 cm into the table
-    from videodex.sim.ik import wrist_to_pose
+    from videodex.robots.ik import wrist_to_pose
 
     q = k.ik.solve(*wrist_to_pose(low), k.home_q).q
     with pytest.raises(

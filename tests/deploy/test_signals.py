@@ -198,7 +198,7 @@ SCRIPT = textwrap.dedent(
     from videodex.deploy.safety import SafetyLimits
     from videodex.deploy.xarm import XArm, XArmConfig
     from videodex.policy.predictor import PolicyPredictor
-    from videodex.sim.robot import hand_open
+    from videodex.robots.assembly import hand_open
     from videodex.video.images import write_image
 
     ckpt, out, tty = sys.argv[1], sys.argv[2], sys.argv[3]

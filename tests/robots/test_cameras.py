@@ -44,7 +44,7 @@ def test_head_camera_is_a_human_eye():
 
 @pytest.mark.parametrize("embodiment", ["leap", "gripper"])
 def test_the_head_camera_sees_the_objects_and_not_the_hand_at_home(embodiment):
-    from videodex.sim.robot import home_wrist
+    from videodex.robots.assembly import home_wrist
     from videodex.sim.tasks.pick import PICK_REGIONS
 
     home = home_wrist(embodiment)[:3]

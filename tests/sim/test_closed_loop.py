@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from videodex.data.trajectory import N_STEPS, Embodiment, Task
+from videodex.policy.replan import Alignment, ReplanConfig, align, blend_weights, splice
 from videodex.sim.closed_loop import closed_loop_options, evaluate_closed_loop
 from videodex.sim.evaluate import ExpertPredictor, evaluate
 from videodex.sim.perturb import PerturbConfig
-from videodex.sim.replan import Alignment, ReplanConfig, align, blend_weights, splice
 from videodex.sim.tasks import make_episodes
 from videodex.sim.tasks.base import PerturbKind, SimError
 

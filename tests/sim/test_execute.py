@@ -6,18 +6,18 @@ import numpy as np
 import pytest
 
 from videodex.data.trajectory import Embodiment, Task
-from videodex.robots.leap_hand import LOWER, UPPER
-from videodex.sim.env import SimEnv
-from videodex.sim.execute import (
+from videodex.robots.ik import wrist_to_pose
+from videodex.robots.joint_plan import (
     WRIST_HIGH,
     WRIST_LOW,
-    ExecConfig,
     ExecutionError,
     clamp_actions,
     control_schedule,
 )
+from videodex.robots.leap_hand import LOWER, UPPER
+from videodex.sim.env import SimEnv
+from videodex.sim.execute import ExecConfig
 from videodex.sim.experts.motion import Key, Style, keyframe_path, min_jerk
-from videodex.sim.ik import wrist_to_pose
 from videodex.sim.objects import Split
 from videodex.sim.tasks import make_episode
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from videodex.data.trajectory import Embodiment
+from videodex.robots.ik import wrist_to_pose
 from videodex.sim.experts import grasp as g
-from videodex.sim.ik import wrist_to_pose
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks import catalog
 

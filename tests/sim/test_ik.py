@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from videodex.data.trajectory import NOMINAL_WRIST, Embodiment
 from videodex.geometry.so3 import angle_between, exp_so3
-from videodex.sim.ik import ArmIK, IKError, pose_to_wrist, wrist_to_pose
-from videodex.sim.robot import HOME_SEED
+from videodex.robots.assembly import HOME_SEED
+from videodex.robots.ik import ArmIK, IKError, pose_to_wrist, wrist_to_pose
 from videodex.sim.scene import TABLE_Z, scene_spec
 
 BOX_LOW = np.array([0.35, -0.2, TABLE_Z + 0.05])

@@ -8,8 +8,8 @@ import pytest
 
 from videodex.data.trajectory import NOMINAL_WRIST, Embodiment
 from videodex.geometry.so3 import rot_x, rot_z
-from videodex.sim import xarm
-from videodex.sim.robot import add_robot, hand_limits, set_hand_state
+from videodex.robots import xarm
+from videodex.robots.assembly import add_robot, hand_limits, set_hand_state
 
 # FACTS.md, xArm6 (xarm_ros): joint origins (xyz, roll), every axis z
 FACT_XYZ = [

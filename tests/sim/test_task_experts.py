@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from videodex.data.trajectory import Embodiment, Task
+from videodex.robots.ik import wrist_to_pose
 from videodex.sim.experts import grasp as g
-from videodex.sim.ik import wrist_to_pose
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks import catalog, cloth
 from videodex.sim.tasks.rotate import narrow_part, part_object, turn_about

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from videodex.data.trajectory import Embodiment, Task
-from videodex.sim import execute
+from videodex.robots import joint_plan
+from videodex.robots.assembly import CENTRED_HOME_WRIST
+from videodex.robots.ik import wrist_to_pose
 from videodex.sim.experts import grasp as g
-from videodex.sim.ik import wrist_to_pose
 from videodex.sim.objects import Split
-from videodex.sim.robot import CENTRED_HOME_WRIST
 from videodex.sim.tasks import catalog, expert_rng, get_task, make_episode
 from videodex.sim.tasks.drawer import OpenTask
 from videodex.sim.tasks.place import PlaceTask, is_square_box
@@ -117,7 +117,7 @@ def test_open_via_pose_keeps_the_arm_on_the_elbow_up_branch(monkeypatch) -> None
             start = env.reset(ep)
             plan = env.impl.expert(ep, env.variant, np.asarray(start), expert_rng(ep))
             acts = np.concatenate([plan.wrist, plan.hand], axis=1)
-            p = execute.plan(env.ik, acts, Embodiment.LEAP, env.data.qpos[env.arm_qadr].copy())
+            p = joint_plan.plan(env.ik, acts, Embodiment.LEAP, env.data.qpos[env.arm_qadr].copy())
             out.append(abs(float(p.arm[100, 3])))
         return out
 

@@ -79,7 +79,7 @@ def xarm_rig():
     from videodex.deploy.robots import XArmRobot
     from videodex.deploy.safety import SafetyLimits
     from videodex.deploy.xarm import XArm, XArmConfig, XArmGripper
-    from videodex.sim.robot import hand_open
+    from videodex.robots.assembly import hand_open
 
     def make(embodiment="leap"):
         kin = Kinematics(embodiment, SafetyLimits())

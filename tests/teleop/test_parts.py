@@ -12,8 +12,8 @@ from videodex.deploy.safety import SafetyLimits
 from videodex.geometry.intrinsics import gopro_default
 from videodex.geometry.signal import OneEuroFilter
 from videodex.retarget import gripper_map
-from videodex.sim.ik import wrist_to_pose
-from videodex.sim.robot import hand_open, home_wrist
+from videodex.robots.assembly import hand_open, home_wrist
+from videodex.robots.ik import wrist_to_pose
 from videodex.teleop.config import (
     TELEOP_WORKSPACE,
     GestureConfig,

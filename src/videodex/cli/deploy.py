@@ -87,7 +87,7 @@ def deploy(
     from videodex.deploy.safety import SafetyLimits
     from videodex.deploy.xarm import XArmConfig
     from videodex.policy.predictor import PolicyPredictor
-    from videodex.sim.replan import ReplanConfig
+    from videodex.policy.replan import ReplanConfig
 
     b = backend
     common.out_folder(out)

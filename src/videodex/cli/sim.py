@@ -26,7 +26,7 @@ sim_app = common.app(
 
 Split = common.choice("videodex.sim.objects", "Split")
 Engine = common.choice("videodex.retarget.pipeline", "Engine")
-Alignment = common.choice("videodex.sim.replan", "Alignment")
+Alignment = common.choice("videodex.policy.replan", "Alignment")
 Perturb = common.with_extra(
     "Perturb", common.choice("videodex.sim.tasks.base", "PerturbKind"), NONE="none"
 )

@@ -50,8 +50,8 @@ from videodex.deploy.rate import RateLimiter
 from videodex.deploy.safety import SafetyLimits
 from videodex.deploy.watchdog import Watchdog
 from videodex.deploy.xarm import XArmConfig
-from videodex.sim.replan import ReplanConfig
-from videodex.sim.robot import hand_open
+from videodex.policy.replan import ReplanConfig
+from videodex.robots.assembly import hand_open
 
 log = logging.getLogger(__name__)
 

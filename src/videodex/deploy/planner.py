@@ -3,9 +3,9 @@
     plan = make_plan(actions, embodiment, q_start, duration, limits)
 
 actions: (T, 6 + H) in trajectory units (`videodex.data.trajectory`): wrist position (m, base
-frame), rotation vector (rad, relative to `videodex.sim.robot.NOMINAL_WRIST`), H hand commands.
+frame), rotation vector (rad, relative to `videodex.robots.assembly.NOMINAL_WRIST`), H hand commands.
 The T steps are spread evenly over `duration` s (dt = duration / (T - 1)), as the simulator
-executes them. IK (`videodex.sim.ik.ArmIK` on the robot's MuJoCo model, warm-started from the
+executes them. IK (`videodex.robots.ik.ArmIK` on the robot's MuJoCo model, warm-started from the
 measured posture `q_start`) gives the arm joints; the flange pose of every step is kept for the
 Cartesian command mode. Every check of `videodex.deploy.safety` runs; the first violation raises.
 
@@ -25,9 +25,9 @@ import numpy as np
 from videodex.data.trajectory import WRIST_DIM, Embodiment
 from videodex.deploy import safety
 from videodex.deploy.interface import DeployError
-from videodex.sim.execute import control_schedule
-from videodex.sim.ik import ArmIK, pose_to_wrist, wrist_to_pose
-from videodex.sim.robot import HOME_SEED, hand_open, home_wrist
+from videodex.robots.assembly import HOME_SEED, hand_open, home_wrist
+from videodex.robots.ik import ArmIK, pose_to_wrist, wrist_to_pose
+from videodex.robots.joint_plan import control_schedule
 
 
 @dataclasses.dataclass

@@ -7,11 +7,11 @@
 
 The plan's T rows are spread over `duration` s and the commands interpolate them at `rate_hz`
 (`videodex.deploy.planner.make_schedule`), so replan row k (k = K, 2K, ... of
-`videodex.sim.replan.ReplanConfig.rows`) falls due at the first tick whose command lies at or past
+`videodex.policy.replan.ReplanConfig.rows`) falls due at the first tick whose command lies at or past
 row k. There the executor calls `at` before it sends that tick's command: the camera image is
 grabbed, the state is the one read back after the previous tick (wrist: FK of the measured arm;
 hand: measured), the predictor makes one plan, and it is spliced into the plan being executed
-(rows <= k kept, the cross-fade and time alignment of `videodex.sim.replan`).
+(rows <= k kept, the cross-fade and time alignment of `videodex.policy.replan`).
 
 The spliced plan is then checked exactly as the open-loop one was: `make_plan` over the whole
 plan from the posture measured before the motion (workspace, hand limits, IK error, joint
@@ -39,7 +39,7 @@ import numpy as np
 
 from videodex.deploy.interface import DeployError, RobotState
 from videodex.deploy.planner import JointPlan, Kinematics, Schedule, make_plan, make_schedule
-from videodex.sim.replan import ReplanConfig, plan_velocity, predict, splice
+from videodex.policy.replan import ReplanConfig, plan_velocity, predict, splice
 
 EXECUTED_TOLERANCE = 1e-9  # rad: how far a replan may move a command already sent (none)
 

@@ -38,13 +38,13 @@ import numpy as np
 
 from videodex.data.trajectory import WRIST_DIM, Embodiment
 from videodex.deploy.interface import DeployError
+from videodex.robots.assembly import hand_limits
 from videodex.robots.gripper import MAX_GAP
+from videodex.robots.joint_plan import WRIST_HIGH, WRIST_LOW
 from videodex.robots.leap_hand import FINGERS
-from videodex.sim.execute import WRIST_HIGH, WRIST_LOW
-from videodex.sim.robot import hand_limits
+from videodex.robots.xarm import LOWER as ARM_LOWER
+from videodex.robots.xarm import UPPER as ARM_UPPER
 from videodex.sim.scene import scene_spec
-from videodex.sim.xarm import LOWER as ARM_LOWER
-from videodex.sim.xarm import UPPER as ARM_UPPER
 
 ARM_JOINTS = tuple(f"arm joint{k + 1}" for k in range(6))
 _PARTS = ("MCP side", "MCP forward", "PIP", "DIP")

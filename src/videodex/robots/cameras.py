@@ -17,7 +17,7 @@ Cameras (`PolicyCamera`):
   table top (a standing adult's eyes are 52-80 cm above a kitchen counter: eye height
   1.48-1.68 m, counters 0.88-0.96 m), looking at the work area 45 deg down, the steep end of
   the egocentric 15-45 deg. The hand's home pose rests 22 cm to the right of the base
-  (`videodex.sim.robot.HOME_WRIST`), out of this view, as a person's right hand rests beside
+  (`videodex.robots.assembly.HOME_WRIST`), out of this view, as a person's right hand rests beside
   the body before a reach. Its vertical field of view is that of
   the square centre crop of the paper's GoPro intrinsics (fx = fy = 2304 px at 1080 px height:
   2 atan(540 / 2304) = 26.4 deg), the crop every human clip's first image is cut to.

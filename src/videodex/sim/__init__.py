@@ -31,7 +31,7 @@ _EXPORTS = {
     "run_episode": "videodex.sim.evaluate",
     "ExecConfig": "videodex.sim.execute",
     "Split": "videodex.sim.objects",
-    "NOMINAL_WRIST": "videodex.sim.robot",
+    "NOMINAL_WRIST": "videodex.robots.assembly",
     "get_task": "videodex.sim.tasks",
     "make_episode": "videodex.sim.tasks",
     "make_episodes": "videodex.sim.tasks",

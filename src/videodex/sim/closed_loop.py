@@ -13,7 +13,7 @@ segment by segment:
    policy camera (k = 0: the first image), read its current wrist (FK of the measured arm) and
    hand (measured joints; gripper: the opening of its fingers), make one
    `predict_batch(images, states)` call over all episodes, and splice each new plan into the one
-   being executed (`videodex.sim.replan`: rows <= k kept, a cross-fade into the aligned plan);
+   being executed (`videodex.policy.replan`: rows <= k kept, a cross-fade into the aligned plan);
 3. each episode then runs its physics up to the next replan row: IK for the newly needed rows,
    warm-started from the last committed row's joints (a path is solved row by row, so this is
    the open loop's IK cut into pieces), and the controls of `videodex.sim.execute.run` (the T
@@ -41,14 +41,15 @@ import numpy as np
 
 from videodex.data.predictor import Predictor
 from videodex.data.trajectory import WRIST_DIM, Embodiment, Task
+from videodex.policy.replan import ReplanConfig, plan_velocity, predict, splice, takes_velocities
+from videodex.robots.assembly import GRIPPER_MAX_GAP
 from videodex.robots.cameras import PolicyCamera
+from videodex.robots.ik import pose_to_wrist, wrist_to_pose
+from videodex.robots.joint_plan import clamp_actions
 from videodex.sim import perturb as pt
 from videodex.sim.evaluate import EVAL_SEED, VIDEO_SIZE, EpisodeOutcome, EvalResult
-from videodex.sim.execute import ExecConfig, clamp_actions
-from videodex.sim.ik import pose_to_wrist, wrist_to_pose
+from videodex.sim.execute import ExecConfig
 from videodex.sim.objects import Split
-from videodex.sim.replan import ReplanConfig, plan_velocity, predict, splice, takes_velocities
-from videodex.sim.robot import GRIPPER_MAX_GAP
 from videodex.sim.scene import IMAGE_SIZE, OVERVIEW_CAMERA, POLICY_CAMERA, camera_pose_name
 from videodex.sim.tasks import get_task, make_episodes
 from videodex.sim.tasks.base import Episode, SimError

@@ -23,11 +23,11 @@ from typing import Any
 from videodex.data.metrics import wilson_interval
 from videodex.data.predictor import Predictor
 from videodex.data.trajectory import N_STEPS, Embodiment
+from videodex.policy.replan import ReplanConfig
 from videodex.sim.closed_loop import evaluate_closed_loop
 from videodex.sim.evaluate import EVAL_SEED
 from videodex.sim.execute import ExecConfig
 from videodex.sim.perturb import PerturbConfig
-from videodex.sim.replan import ReplanConfig
 from videodex.sim.scene import IMAGE_SIZE, POLICY_CAMERA
 
 DEFAULT_EVERY = (N_STEPS, 50, 20)

@@ -20,11 +20,12 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from videodex.data.trajectory import Embodiment, Task
+from videodex.robots import joint_plan
+from videodex.robots.assembly import HOME_SEED, RobotNames, hand_open, set_hand_state
 from videodex.robots.cameras import PolicyCamera
+from videodex.robots.ik import ArmIK, wrist_to_pose
 from videodex.sim import execute
-from videodex.sim.ik import ArmIK, wrist_to_pose
 from videodex.sim.render import Cameras
-from videodex.sim.robot import HOME_SEED, RobotNames, hand_open, set_hand_state
 from videodex.sim.scene import IMAGE_SIZE, POLICY_CAMERA, scene_spec
 from videodex.sim.tasks import get_task
 from videodex.sim.tasks.base import Episode, SimError
@@ -159,7 +160,7 @@ class SimEnv:
         """
         self._need_reset()
         m, d = self.model, self.data
-        p = execute.plan(self.ik, actions, self.embodiment, d.qpos[self.arm_qadr].copy())
+        p = joint_plan.plan(self.ik, actions, self.embodiment, d.qpos[self.arm_qadr].copy())
         targets = np.concatenate([p.arm, p.hand], axis=1)
         acts = np.concatenate([self.arm_act, self.hand_act])
         frames: list[np.ndarray] = []

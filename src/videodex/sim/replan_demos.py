@@ -10,7 +10,7 @@ sub-trajectories. Each expert episode is executed once (open loop: the
 closed-loop runner with an unchanged plan, which is bit-identical to it) and observed every
 `every` rows k = 0, every, 2 every, ...: the policy camera's image at row k, the measured wrist +
 hand state, and as the target the expert's rows k .. T-1 resampled to T rows: "from here to the
-end", the `restart` alignment of `videodex.sim.replan`. Row k = 0 is the ordinary demo.
+end", the `restart` alignment of `videodex.policy.replan`. Row k = 0 is the ordinary demo.
 
 Only episodes the expert solved are kept. Each sample is a robot Trajectory in a
 `TrajectoryStore` (id `<episode id>-k<row>`, provenance: the episode and its row), so
@@ -28,10 +28,10 @@ import numpy as np
 
 from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import WRIST_DIM, Embodiment, Source, Trajectory
+from videodex.policy.replan import ReplanConfig
 from videodex.sim.closed_loop import evaluate_closed_loop
 from videodex.sim.evaluate import ExpertPredictor
 from videodex.sim.objects import Split
-from videodex.sim.replan import ReplanConfig
 from videodex.sim.scene import IMAGE_SIZE, POLICY_CAMERA, camera_pose_name
 from videodex.sim.tasks import get_task, make_episodes
 from videodex.sim.tasks.base import SimError

@@ -19,6 +19,7 @@ from __future__ import annotations
 import mujoco
 
 from videodex.data.trajectory import Embodiment
+from videodex.robots.assembly import RobotNames, add_robot
 from videodex.robots.cameras import (
     DEFAULT_CAMERA,
     POLICY_CAMERAS,
@@ -27,7 +28,6 @@ from videodex.robots.cameras import (
     PolicyCamera,
     camera_pose,
 )
-from videodex.sim.robot import RobotNames, add_robot
 
 TABLE_Z = TABLE_TOP_Z  # m, table top in the robot base frame (one home: robots.cameras)
 TABLE_X = (0.15, 0.95)  # m, table extent along x

@@ -17,7 +17,7 @@ or a signal is dropped too: the robot did not finish it.
 Each finished demo becomes a robot `Trajectory` (`data.trajectory`; source robot): the
 commanded wrist (FK of the commanded arm joints: position m + rotation vector relative to the
 nominal wrist, unwrapped) and hand of each control tick, resampled to 200 steps by linear
-interpolation over the ticks (`sim.execute.control_schedule`, which keeps every value within
+interpolation over the ticks (`robots.joint_plan.control_schedule`, which keeps every value within
 the range of the commands, so within limits), with the first image from the policy camera
 taken when the demo starts. It is appended to the `data.store.TrajectoryStore` and flushed at
 once, so a session killed later keeps every demo finished before.
@@ -37,7 +37,7 @@ import numpy as np
 from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import N_STEPS, Embodiment, Source, Task, Trajectory
 from videodex.geometry.so3 import unwrap_rotvecs
-from videodex.sim.execute import control_schedule
+from videodex.robots.joint_plan import control_schedule
 from videodex.teleop.config import GestureConfig
 
 

@@ -42,7 +42,7 @@ import numpy as np
 from videodex.deploy import safety
 from videodex.deploy.interface import DeployError
 from videodex.deploy.planner import Kinematics
-from videodex.sim.robot import hand_limits
+from videodex.robots.assembly import hand_limits
 from videodex.teleop.config import LimiterConfig
 
 

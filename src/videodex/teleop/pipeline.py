@@ -31,7 +31,7 @@ from videodex.geometry.signal import OneEuroFilter
 from videodex.perception.detectors import Detector
 from videodex.perception.filters import TrackConfig, select_hands
 from videodex.perception.keypoints import Quality
-from videodex.sim.ik import wrist_to_pose
+from videodex.robots.ik import wrist_to_pose
 from videodex.teleop.config import TeleopConfig
 from videodex.teleop.fingers import HandMapper
 from videodex.teleop.motion import segment_free

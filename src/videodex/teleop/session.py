@@ -91,7 +91,7 @@ class PolicyImages:
         if not self.driven:  # dry-run: show the commanded posture in the sim world
             import mujoco
 
-            from videodex.sim.robot import set_hand_state
+            from videodex.robots.assembly import set_hand_state
 
             env = self.env
             env.data.qpos[env.arm_qadr] = arm

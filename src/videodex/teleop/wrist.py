@@ -39,7 +39,7 @@ from videodex.geometry.intrinsics import Intrinsics, gopro_default
 from videodex.geometry.so3 import exp_so3, log_so3
 from videodex.geometry.workspace import clip_to_box
 from videodex.retarget.wrist import wrist_frame
-from videodex.sim.ik import pose_to_wrist, wrist_to_pose
+from videodex.robots.ik import pose_to_wrist, wrist_to_pose
 from videodex.teleop.config import WristMapConfig
 
 

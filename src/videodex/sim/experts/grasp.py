@@ -20,9 +20,9 @@ import numpy as np
 
 from videodex.data.trajectory import Embodiment
 from videodex.geometry.so3 import exp_so3
-from videodex.sim.ik import pose_to_wrist, wrist_to_pose
+from videodex.robots.assembly import LEAP_OPEN
+from videodex.robots.ik import pose_to_wrist, wrist_to_pose
 from videodex.sim.objects import ObjectSpec
-from videodex.sim.robot import LEAP_OPEN
 from videodex.sim.scene import TABLE_Z
 
 # LEAP closed-hand targets (rad, API order): fingers (side, MCP, PIP, DIP) x 3, thumb 12-15

@@ -140,7 +140,7 @@ class SimTask(abc.ABC):
 
     def home(self, embodiment: Embodiment) -> np.ndarray:
         """(6,) the nominal start wrist (position m, rotation vector rad) for this task."""
-        from videodex.sim.robot import home_wrist
+        from videodex.robots.assembly import home_wrist
 
         return home_wrist(embodiment)
 

@@ -26,9 +26,9 @@ import numpy as np
 
 from videodex.data.trajectory import Embodiment, Task
 from videodex.geometry.so3 import exp_so3
+from videodex.robots.ik import pose_to_wrist, wrist_to_pose
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
-from videodex.sim.ik import pose_to_wrist, wrist_to_pose
 from videodex.sim.objects import Split
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks.base import Episode, ExpertPlan, SimTask
@@ -190,8 +190,8 @@ class OpenTask(SimTask):
     leap_via_share: ClassVar[float] = 0.6  # of the approach's duration spent reaching the via pose
 
     def home(self, embodiment: Embodiment) -> np.ndarray:
-        """The centred home (`sim.robot.CENTRED_HOME_WRIST`): the via pose is tuned from it."""
-        from videodex.sim.robot import CENTRED_HOME_WRIST
+        """The centred home (`robots.assembly.CENTRED_HOME_WRIST`): the via pose is tuned from it."""
+        from videodex.robots.assembly import CENTRED_HOME_WRIST
 
         return CENTRED_HOME_WRIST[Embodiment(embodiment)].copy()
 

@@ -28,9 +28,9 @@ import numpy as np
 
 from videodex.data.trajectory import Embodiment, Task
 from videodex.geometry.so3 import rot_z
+from videodex.robots.ik import pose_to_wrist, wrist_to_pose
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
-from videodex.sim.ik import pose_to_wrist, wrist_to_pose
 from videodex.sim.objects import ObjectSpec, Part, Split, quat_yaw
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks import catalog

@@ -33,7 +33,7 @@ from videodex.robots.gripper import add_gripper
 from videodex.robots.leap_hand import LOWER as LEAP_LOWER
 from videodex.robots.leap_hand import UPPER as LEAP_UPPER
 from videodex.robots.leap_mjcf import add_leap_hand
-from videodex.sim.xarm import add_xarm6
+from videodex.robots.xarm import add_xarm6
 
 LEAP_MOUNT_OFFSET = 0.01  # m, adapter between the flange and the back of the palm
 # LEAP base axes in the flange frame (columns x_L, y_L, z_L): x_L = z_f, y_L = -y_f, z_L = x_f

@@ -1,6 +1,6 @@
 """Inverse kinematics of the arm: damped least squares on MuJoCo's site Jacobian.
 
-The task is the 6-D pose of the wrist site (`videodex.sim.robot`): position (m) and orientation in
+The task is the 6-D pose of the wrist site (`videodex.robots.assembly`): position (m) and orientation in
 the robot base frame (= MuJoCo world). Each iteration solves
 
     dq = J^T (J J^T + lambda^2 I)^-1 e  +  (I - J^+ J) k_null (q_rest - q)
@@ -20,7 +20,7 @@ import numpy as np
 
 from videodex.data.trajectory import NOMINAL_WRIST
 from videodex.geometry.so3 import exp_so3, log_so3
-from videodex.sim.xarm import LOWER, UPPER
+from videodex.robots.xarm import LOWER, UPPER
 
 
 class IKError(ValueError):
@@ -59,7 +59,7 @@ class IKResult:
 class ArmIK:
     """IK for the wrist site of a compiled model; owns a scratch MjData (not thread-safe).
 
-    model: a model holding the robot of `videodex.sim.robot.add_robot`; arm_joints: the six arm
+    model: a model holding the robot of `videodex.robots.assembly.add_robot`; arm_joints: the six arm
     joint names; site: the wrist site name; rest: (6,) rad rest posture for the null space.
     Other joints (hand, objects) stay at the model's qpos0 in the scratch data, which does not
     change the wrist.
