@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from videodex.gl import default_offscreen
+
+default_offscreen()  # before anything imports mujoco, which reads MUJOCO_GL then
 
 DEMOS = {"pick": 125, "place": 175}  # first-frame demos (the paper's counts)
 REPLAN_EPISODES = {"pick": 130, "place": 200}  # expert episodes observed every 10 rows

@@ -20,19 +20,20 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import sys
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from videodex.gl import default_offscreen
 
-import numpy as np
+default_offscreen()  # before anything imports mujoco, which reads MUJOCO_GL then
 
-from videodex.data.trajectory import Embodiment, Task
-from videodex.robots import joint_plan
-from videodex.sim.env import SimEnv
-from videodex.sim.objects import Split
-from videodex.sim.tasks import expert_rng, get_task, make_episodes, registered
+import numpy as np  # noqa: E402
+
+from videodex.data.trajectory import Embodiment, Task  # noqa: E402
+from videodex.robots import joint_plan  # noqa: E402
+from videodex.sim.env import SimEnv  # noqa: E402
+from videodex.sim.objects import Split  # noqa: E402
+from videodex.sim.tasks import expert_rng, get_task, make_episodes, registered  # noqa: E402
 
 
 def cell_digest(task: Task, emb: Embodiment, split: Split, n: int, seed: int, rollout: bool) -> str:

@@ -25,15 +25,17 @@ import os
 import platform
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from videodex.gl import default_offscreen
 
-import mujoco
-import numpy as np
+default_offscreen()  # before anything imports mujoco, which reads MUJOCO_GL then
 
-from videodex.data.trajectory import Embodiment, Task
-from videodex.sim.env import SimEnv
-from videodex.sim.evaluate import ExpertPredictor, evaluate
-from videodex.sim.tasks import make_episode, make_episodes, registered
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from videodex.data.trajectory import Embodiment, Task  # noqa: E402
+from videodex.sim.env import SimEnv  # noqa: E402
+from videodex.sim.evaluate import ExpertPredictor, evaluate  # noqa: E402
+from videodex.sim.tasks import make_episode, make_episodes, registered  # noqa: E402
 
 TARGET_EPISODES_PER_MIN_PER_CORE = 20.0
 SCALING_EPISODES_PER_WORKER = 24

@@ -24,12 +24,14 @@ import platform
 import sys
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from videodex.gl import default_offscreen
 
-from videodex.data.trajectory import Embodiment, Task
-from videodex.sim.evaluate import EvalResult, ExpertPredictor, evaluate
-from videodex.sim.objects import Split
-from videodex.sim.tasks import make_episodes, registered
+default_offscreen()  # before anything imports mujoco, which reads MUJOCO_GL then
+
+from videodex.data.trajectory import Embodiment, Task  # noqa: E402
+from videodex.sim.evaluate import EvalResult, ExpertPredictor, evaluate  # noqa: E402
+from videodex.sim.objects import Split  # noqa: E402
+from videodex.sim.tasks import make_episodes, registered  # noqa: E402
 
 TARGET = 0.90
 

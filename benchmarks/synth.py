@@ -13,20 +13,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from videodex.gl import default_offscreen
 
-import cv2
-import numpy as np
+default_offscreen()  # before anything imports mujoco, which reads MUJOCO_GL then
 
-from videodex.perception.detectors import make_detector
-from videodex.synth import SYNTH_TASKS, SynthConfig, render_corpus
-from videodex.synth.corpus import load_ground_truth, video_path
-from videodex.video import decode
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from videodex.perception.detectors import make_detector  # noqa: E402
+from videodex.synth import SYNTH_TASKS, SynthConfig, render_corpus  # noqa: E402
+from videodex.synth.corpus import load_ground_truth, video_path  # noqa: E402
+from videodex.video import decode  # noqa: E402
 
 
 def _mediapipe(video: Path, scale: float) -> dict[str, float]:

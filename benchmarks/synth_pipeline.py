@@ -12,21 +12,22 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from videodex.gl import default_offscreen
 
-import numpy as np
+default_offscreen()  # before anything imports mujoco, which reads MUJOCO_GL then
 
-from videodex.data.store import TrajectoryStore
-from videodex.retarget.pipeline import read_log, retarget, select_clips
-from videodex.retarget.pipeline_clip import ClipPipelineConfig
-from videodex.retarget.wrist import WristConfig
-from videodex.synth import SynthConfig, render_corpus
-from videodex.synth.evaluate import episode_errors, stage_errors
+import numpy as np  # noqa: E402
+
+from videodex.data.store import TrajectoryStore  # noqa: E402
+from videodex.experiments.synth_scoring import episode_errors, stage_errors  # noqa: E402
+from videodex.retarget.pipeline import read_log, retarget, select_clips  # noqa: E402
+from videodex.retarget.pipeline_clip import ClipPipelineConfig  # noqa: E402
+from videodex.retarget.wrist import WristConfig  # noqa: E402
+from videodex.synth import SynthConfig, render_corpus  # noqa: E402
 
 METHODS = ("surface", "imu", "vanishing")
 # (name, gravity, detector options): the three gravity methods with the detector noise model

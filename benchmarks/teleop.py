@@ -29,7 +29,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from videodex.gl import default_offscreen
+
+default_offscreen()  # before anything imports mujoco, which reads MUJOCO_GL then
 
 VIDEO = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "hand_video"
 VIDEO = VIDEO / "human_hand_video.mp4"

@@ -61,14 +61,14 @@ from videodex.retarget.wrist import (
     track_camera,
     wrist_frame,
 )
-from videodex.retarget.wrist_synthetic import (
+from videodex.synth.wrist_world import (
     camera_rotation,
     make_clip,
     make_contact_clip,
     smooth_poses,
     synthetic_imu,
 )
-from videodex.retarget.wrist_synthetic_scene import render, render_clip, textured_room
+from videodex.synth.wrist_world_scene import render, render_clip, textured_room
 
 
 def bench_pnp(rng: np.random.Generator, n_clips: int) -> dict:

@@ -1,6 +1,7 @@
-"""Test-wide set-up: offscreen MuJoCo rendering (EGL) before any test imports mujoco, so test
-order does not decide the GL backend (make test exports the same)."""
+"""Test-wide set-up: offscreen MuJoCo rendering (EGL where no display and no MUJOCO_GL) before
+any test imports mujoco, so test order does not decide the GL backend (make test exports
+MUJOCO_GL=egl)."""
 
-import os
+from videodex.gl import default_offscreen
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+default_offscreen()

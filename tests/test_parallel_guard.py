@@ -1,4 +1,5 @@
-"""Pool workers die with their parent (kill -9 included); a job's SIGTERM becomes exit 143."""
+"""Pool workers die with their parent (kill -9 included); a job's SIGTERM becomes exit 143
+(`videodex.engine`)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import pytest
 
 _PARENT = """
 import concurrent.futures as cf, multiprocessing as mp, os, sys, time
-from videodex.parallel_guard import die_with_parent
+from videodex.engine import die_with_parent
 if __name__ == "__main__":
     pool = cf.ProcessPoolExecutor(2, mp_context=mp.get_context("spawn"),
                                   initializer=die_with_parent, initargs=(os.getpid(), {prctl}))
@@ -67,7 +68,7 @@ def test_workers_die_with_their_parent(sig, prctl):
 def test_stop_on_signals_exits_143_after_cleanup():
     code = (
         "import time\n"
-        "from videodex.parallel_guard import stop_on_signals\n"
+        "from videodex.engine import stop_on_signals\n"
         "with stop_on_signals():\n"
         "    try:\n"
         "        print('ready', flush=True); time.sleep(30)\n"

@@ -12,8 +12,8 @@ from videodex.geometry.odometry import (
     run_odometry,
 )
 from videodex.geometry.se3 import make_pose, pose_inverse, transform_points
-from videodex.retarget.wrist_synthetic import camera_rotation, canonical_hand, smooth_poses
-from videodex.retarget.wrist_synthetic_scene import draw_hand, render, textured_room
+from videodex.synth.wrist_world import camera_rotation, canonical_hand, smooth_poses
+from videodex.synth.wrist_world_scene import draw_hand, render, textured_room
 
 CAM = gopro_default(480, 270)
 

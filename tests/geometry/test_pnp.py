@@ -5,7 +5,7 @@ from videodex.geometry import se3, so3
 from videodex.geometry.errors import ShapeError
 from videodex.geometry.intrinsics import gopro_default
 from videodex.geometry.pnp import PnpConfig, solve_pnp_frame, solve_pnp_sequence
-from videodex.retarget.wrist_synthetic import canonical_hand, make_clip, project_with_noise
+from videodex.synth.wrist_world import canonical_hand, make_clip, project_with_noise
 
 CAM = gopro_default(1280, 720)
 

@@ -15,7 +15,7 @@ from videodex.geometry.scale import (
     imu_scale_from_samples,
 )
 from videodex.geometry.se3 import make_pose, pose_inverse, transform_points
-from videodex.retarget.wrist_synthetic import (
+from videodex.synth.wrist_world import (
     TABLE_HEIGHT,
     camera_rotation,
     make_contact_clip,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -67,7 +66,8 @@ def test_bad_inputs(tmp_path: Path, keypoints: Path) -> None:
 
 @pytest.mark.slow
 def test_render_png_and_mp4(keypoints: Path, tmp_path: Path) -> None:
-    # a fresh interpreter, so MUJOCO_GL is set before MuJoCo is imported
+    # a fresh interpreter, so MUJOCO_GL (set by tests/conftest.py, inherited) is in place before
+    # MuJoCo is imported
     code = (
         "import json, sys\n"
         "from videodex.retarget import hand_cli\n"
@@ -76,12 +76,10 @@ def test_render_png_and_mp4(keypoints: Path, tmp_path: Path) -> None:
         "print(json.dumps([a, b]))\n"
     )
     png, mp4 = tmp_path / "r.png", tmp_path / "g.mp4"
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.run(
         [sys.executable, "-c", code, str(keypoints), str(tmp_path / "q.npy"), str(png), str(mp4)],
         capture_output=True,
         text=True,
-        env=env,
         timeout=300,
     )
     if proc.returncode != 0 and "could not render offscreen" in proc.stderr:

@@ -42,7 +42,7 @@ def test_analytic_training_gradient_matches_autograd() -> None:
 
 @pytest.mark.slow
 def test_short_training_lowers_energy_and_checkpoint_round_trip(tmp_path: Path) -> None:
-    cfg = hand_network.TrainConfig(steps=300, batch=256, n_prior=3000, lr=3e-3)
+    cfg = hand_network.HandNetTrainConfig(steps=300, batch=256, n_prior=3000, lr=3e-3)
     corpus, info = hand_network.build_corpus(cfg)
     net, hist = hand_network.train(
         corpus, cfg=cfg, net_cfg=hand_network.NetworkConfig(hidden=(64, 64))

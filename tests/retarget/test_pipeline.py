@@ -21,9 +21,9 @@ from videodex.retarget.pipeline_clip import (
     first_image,
     process_clip,
 )
-from videodex.retarget.pipeline_demo import make_demo_corpus
 from videodex.retarget.pipeline_wrist import CameraMotion
 from videodex.retarget.wrist import WristConfig, retarget_wrist
+from videodex.synth.epic_demo import make_demo_corpus
 from videodex.video.decode import DecodeConfig, read_clip
 
 FAST = ClipPipelineConfig(

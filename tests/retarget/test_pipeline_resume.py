@@ -16,8 +16,8 @@ import pytest
 from videodex.data.store import TrajectoryStore
 from videodex.retarget.pipeline import LOG_FILE, retarget
 from videodex.retarget.pipeline_clip import ClipPipelineConfig
-from videodex.retarget.pipeline_demo import make_demo_corpus
 from videodex.retarget.wrist import WristConfig
+from videodex.synth.epic_demo import make_demo_corpus
 
 N_CLIPS = 8
 FAST = ClipPipelineConfig(

@@ -16,7 +16,7 @@ from videodex.retarget.wrist import (
     world_from_first_camera,
     wrist_frame,
 )
-from videodex.retarget.wrist_synthetic import make_clip
+from videodex.synth.wrist_world import make_clip
 
 CAM = gopro_default(1280, 720)
 
@@ -183,7 +183,7 @@ def test_full_chain_from_rendered_video():
     (an oracle for the paper's unknown scale) so the composed error measures the geometry."""
     from videodex.geometry.bundle import umeyama
     from videodex.retarget.wrist import retarget_wrist_from_video, track_camera
-    from videodex.retarget.wrist_synthetic_scene import render_clip, textured_room
+    from videodex.synth.wrist_world_scene import render_clip, textured_room
 
     cam = gopro_default(480, 270)
     rng = np.random.default_rng(0)

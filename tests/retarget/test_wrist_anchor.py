@@ -17,8 +17,8 @@ from videodex.retarget.wrist import (
     robot_actions,
     wrist_frame,
 )
-from videodex.retarget.wrist_synthetic import canonical_hand
 from videodex.robots.cameras import FRONT, HEAD
+from videodex.synth.wrist_world import canonical_hand
 
 
 def test_wrist_frame_is_the_robot_wrist_frame_for_either_hand():

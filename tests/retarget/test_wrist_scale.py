@@ -16,7 +16,7 @@ from videodex.retarget.wrist import (
     world_from_first_camera,
     wrist_frame,
 )
-from videodex.retarget.wrist_synthetic import (
+from videodex.synth.wrist_world import (
     TABLE_HEIGHT,
     make_clip,
     make_contact_clip,
@@ -145,7 +145,7 @@ def test_metric_scale_from_rendered_video():
     track up to scale; imu and hand recover it, the paper's scale 1.0 does not."""
     from videodex.geometry.bundle import umeyama
     from videodex.retarget.wrist import map_points_in_action_frame, track_camera
-    from videodex.retarget.wrist_synthetic_scene import render_clip, textured_room
+    from videodex.synth.wrist_world_scene import render_clip, textured_room
 
     cam = gopro_default(480, 270)
     rng = np.random.default_rng(0)

@@ -1,9 +1,5 @@
 """Shared small renders for the synth tests (rendered once per session: rendering is the cost)."""
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 import pytest
 
 from videodex.synth import SynthConfig, render_corpus

@@ -9,7 +9,8 @@ from videodex.synth import SynthConfig as _Cfg
 from videodex.synth import SynthError, render_corpus
 from videodex.synth.config import SYNTH_TASKS
 from videodex.synth.corpus import gt_path, load_ground_truth, video_path
-from videodex.synth.epic_csv import HEADER, segment_row
+from videodex.synth.epic_csv import segment_row
+from videodex.video.epic import SEGMENT_HEADER as HEADER
 from videodex.video.tasks import load_task_clips
 
 SHORT = _Cfg(action_s=1.0, pre_roll_s=0.5, post_s=0.1)  # as in conftest.py

@@ -1,18 +1,14 @@
 """`videodex retarget` (the library job) on synthetic clips recovers their ground truth."""
 
-import os
-
 import numpy as np
 import pytest
 
 from videodex.data.store import TrajectoryStore
+from videodex.experiments.synth_scoring import episode_errors, stage_errors
 from videodex.retarget.pipeline import retarget, select_clips
 from videodex.retarget.pipeline_clip import ClipPipelineConfig
 from videodex.retarget.wrist import WristConfig
 from videodex.synth import SynthConfig, render_corpus
-from videodex.synth.evaluate import episode_errors, stage_errors
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 @pytest.mark.slow

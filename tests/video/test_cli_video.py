@@ -11,7 +11,7 @@ from videodex.cli import common
 from videodex.cli import video as cli_video
 from videodex.data.store import TrajectoryStore
 from videodex.perception import synthetic
-from videodex.retarget.pipeline_demo import make_demo_corpus
+from videodex.synth.epic_demo import make_demo_corpus
 from videodex.video.testvideo import write_coded_video
 
 app = common.app()  # the CLI's error handler

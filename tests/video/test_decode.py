@@ -7,7 +7,8 @@ import pytest
 
 from videodex.video import decode
 from videodex.video.decode import DecodeConfig, read_clip
-from videodex.video.encode import VideoWriteError, write_video
+from videodex.video.encode import write_video
+from videodex.video.errors import VideoWriteError
 from videodex.video.lookup import VideoIndex, VideoNotFoundError
 from videodex.video.testvideo import coded_frame, read_code, write_coded_video
 

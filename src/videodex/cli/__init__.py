@@ -14,16 +14,28 @@ Flag names, one per concept: `--embodiment` (leap | gripper), `--split` (train |
 from __future__ import annotations
 
 import logging
-import os
 from typing import Annotated
 
 import typer
 
-# Offscreen MuJoCo rendering on machines without a display (set before mujoco is imported).
-os.environ.setdefault("MUJOCO_GL", "egl")
+from videodex.gl import default_offscreen
 
-from videodex.cli import common, data, deploy, experiment, hand, learn, synth, teleop, video, visual
-from videodex.cli.sim import sim_app
+# Offscreen MuJoCo rendering on machines without a display (set before mujoco is imported).
+default_offscreen()
+
+from videodex.cli import (  # noqa: E402
+    common,
+    data,
+    deploy,
+    experiment,
+    hand,
+    learn,
+    synth,
+    teleop,
+    video,
+    visual,
+)
+from videodex.cli.sim import sim_app  # noqa: E402
 
 app = common.app(
     help="VideoDex: human videos -> robot trajectories -> NDP action prior -> robot policy.",

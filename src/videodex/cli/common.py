@@ -17,7 +17,7 @@ import json
 import re
 import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Annotated, Any, NoReturn
 
 import typer
 import typer.core
@@ -206,6 +206,31 @@ def choice(module: str, name: str) -> type[enum.StrEnum]:
 def with_extra(name: str, base: type[enum.StrEnum], **extra: str) -> type[enum.StrEnum]:
     """A choice of `base`'s values plus a few of the CLI's own (e.g. hand: right | left | any)."""
     return _Mirror(name, {**{m.name: m.value for m in base}, **extra})  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------ parallel work (engine)
+# `--engine` and `--workers` of every command that runs work in parallel (retarget, sim
+# collect, sim eval, synth, experiment): one definition, one meaning (`videodex.engine`).
+Engine = choice("videodex.engine", "Engine")
+EngineOpt = Annotated[
+    Engine,
+    typer.Option(
+        help="where the work runs: local (processes on this machine) | ray (Ray tasks on the "
+        "cluster at RAY_ADDRESS, else on a local Ray instance)"
+    ),
+]
+WORKERS_HELP = (
+    "processes on this machine (1: this process); with --engine ray, the Ray tasks at once"
+)
+
+
+def workers_option(default: str | None = None) -> Any:
+    """The --workers option (`WorkersOpt`); `default` names what an unset value means
+    ("all cores"), for a command whose default is None."""
+    return typer.Option(min=1, help=WORKERS_HELP, show_default=default or True)
+
+
+WorkersOpt = Annotated[int, workers_option()]
 
 
 # ------------------------------------------------------------------------------ output

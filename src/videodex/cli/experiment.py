@@ -21,7 +21,6 @@ Experiment = enum.StrEnum(
                    ("table1", "table2", "table3", "table4", "appendix", "figure6", "efficiency")]
 )  # fmt: skip
 Scale = enum.StrEnum("Scale", [("QUICK", "quick"), ("DEMO", "demo"), ("FULL", "full")])
-Engine = common.choice("videodex.retarget.pipeline", "Engine")
 NAMES = " | ".join(e.value for e in Experiment)
 
 
@@ -59,9 +58,7 @@ def experiment(
     seeds: Annotated[
         list[int] | None, typer.Option("--seed", help="training seeds (default by scale)")
     ] = None,
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="simulation / retargeting processes")
-    ] = None,
+    workers: Annotated[int | None, common.workers_option("the scale's")] = None,
     cache: Annotated[Path | None, typer.Option(help="stage cache (default runs/cache)")] = None,
     demos: Annotated[
         list[int] | None,
@@ -70,10 +67,7 @@ def experiment(
     oracle: Annotated[
         bool, typer.Option(help="efficiency: add the oracle row (true object position)")
     ] = False,
-    engine: Annotated[
-        Engine,
-        typer.Option(help="local (cells here, one after another) | ray (cells as Ray tasks)"),
-    ] = "local",
+    engine: common.EngineOpt = "local",
     address: Annotated[
         str | None,
         typer.Option(

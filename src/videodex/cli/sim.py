@@ -25,7 +25,6 @@ sim_app = common.app(
 )
 
 Split = common.choice("videodex.sim.objects", "Split")
-Engine = common.choice("videodex.retarget.pipeline", "Engine")
 Alignment = common.choice("videodex.policy.replan", "Alignment")
 Perturb = common.with_extra(
     "Perturb", common.choice("videodex.sim.tasks.base", "PerturbKind"), NONE="none"
@@ -45,7 +44,8 @@ def collect(
     split: Annotated[Split, typer.Option(help="object set and locations")] = "train",
     embodiment: EmbOpt = Embodiment.LEAP,
     seed: Annotated[int, typer.Option(help="first episode seed")] = 0,
-    workers: Annotated[int, typer.Option(min=1, help="expert processes")] = 1,
+    workers: common.WorkersOpt = 1,
+    engine: common.EngineOpt = "local",
     duration: Annotated[
         float | None, typer.Option(min=0.1, help="s per trajectory (default: the task's)")
     ] = None,
@@ -79,7 +79,8 @@ def collect(
 
     try:
         res = run_collect(task, n, str(split), embodiment, out, seed, config=ExecConfig(duration=duration),
-                          workers=workers, progress=progress, camera=camera)  # fmt: skip
+                          workers=workers, engine=str(engine), progress=progress,
+                          camera=camera)  # fmt: skip
         progress(res.kept, n)  # a resumed run that had nothing left to do still shows n/n
     finally:
         bar.close()
@@ -110,8 +111,8 @@ def eval_cmd(
     task: TaskOpt,
     split: Annotated[Split, typer.Option(help="objects and locations")] = "test",
     episodes: Annotated[int, typer.Option(min=1, help="episodes (paired seeds)")] = 50,
-    workers: Annotated[int, typer.Option(min=1, help="simulation processes")] = 2,
-    engine: Annotated[Engine, typer.Option(help="where episodes run")] = "local",
+    workers: common.WorkersOpt = 2,
+    engine: common.EngineOpt = "local",
     seed: Annotated[int, typer.Option(help="evaluation seed (paired across policies)")] = 1000,
     out: Annotated[
         Path | None, typer.Option(help="report folder (default: CKPT's folder/eval_TASK_SPLIT)")

@@ -30,7 +30,8 @@ def synth(
     pre_roll_s: Annotated[float, typer.Option(min=0.0, help="video before the action, s")] = 1.0,
     hand: Annotated[Hand, typer.Option(help="acting hand (any: drawn per person)")] = "right",
     segmentation: Annotated[bool, typer.Option(help="render per-frame label maps")] = True,
-    workers: Annotated[int, typer.Option(min=1, help="render processes")] = 1,
+    workers: common.WorkersOpt = 1,
+    engine: common.EngineOpt = "local",
     script: Annotated[
         Script,
         typer.Option(
@@ -49,7 +50,7 @@ def synth(
                       segmentation=segmentation, script=str(script))  # fmt: skip
     tasks = list(SYNTH_TASKS) if task == "all" else [str(task)]
     for t in tasks:
-        s = render_corpus(t, clips, seed, out, cfg, workers=workers)
+        s = render_corpus(t, clips, seed, out, cfg, workers=workers, engine=str(engine))
         print(
             f"{out}: {len(s.clips)} {s.task.value} clips ({s.rendered} rendered, {s.skipped} "
             f"already there) in {s.elapsed_s:.1f} s: {s.clips_per_s:.2f} clips/s, "

@@ -26,7 +26,6 @@ Gravity = common.choice("videodex.geometry.gravity", "GravityMethod")
 CameraMotion = common.choice("videodex.retarget.pipeline_wrist", "CameraMotion")
 MetricScale = common.choice("videodex.geometry.scale", "ScaleMethod")
 Anchor = common.choice("videodex.geometry.workspace", "WristAnchor")
-Engine = common.choice("videodex.retarget.pipeline", "Engine")
 
 
 def clips(
@@ -85,7 +84,7 @@ def detect(
     from videodex.perception.detect import detect as run_detect
     from videodex.perception.detectors import DetectorError, DetectorKind
     from videodex.perception.filters import TrackConfig
-    from videodex.video.decode import VideoError
+    from videodex.video.errors import VideoError
 
     common.out_file(out)
     if render is not None:
@@ -145,10 +144,8 @@ def retarget(
     ] = 1.0,
     detector: Annotated[Detector, typer.Option(help="hand detector")] = "mediapipe",
     hand: Annotated[Hand, typer.Option(help="acting hand")] = "right",
-    engine: Annotated[Engine, typer.Option(help="where the clips run")] = "local",
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="processes (default: all cores)")
-    ] = None,
+    engine: common.EngineOpt = "local",
+    workers: Annotated[int | None, common.workers_option("all cores")] = None,
     limit: Annotated[int | None, typer.Option(min=1, help="at most this many clips")] = None,
     fps: Annotated[float, typer.Option(min=1.0, help="detection rate, Hz")] = 15.0,
     width: Annotated[int, typer.Option(min=16, help="detection width, px")] = 640,

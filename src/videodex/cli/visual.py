@@ -70,7 +70,7 @@ def pretrain_visual(
     )
     from videodex.policy.visual_pretrain import VisualPretrainConfig, VisualPretrainError
     from videodex.policy.visual_pretrain import pretrain_visual as run
-    from videodex.video.decode import VideoError
+    from videodex.video.errors import VideoError
 
     if smoke:
         steps, encoder, image_size, max_frames = min(steps, 3), "tiny", 32, min(max_frames, 8)

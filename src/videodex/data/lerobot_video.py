@@ -6,6 +6,11 @@ converted to rgb24 without loss); `libx264` at qp 0 with yuv444p is *not* lossle
 RGB -> YUV conversion alone moves values by up to 2 levels. The stream is "High 4:4:4
 Predictive" H.264, which ffmpeg-based readers (torchcodec, PyAV, torchvision) decode.
 
+Writing goes through the project's one writer, `videodex.video.encode.VideoWriter`; `Mp4Writer`
+is LeRobot's settings for it (below), writing the file in place, not under a temporary name:
+the export's file roll-over reads the file's size as it grows (the whole export is built in a
+temporary folder and renamed into place). Failures raise `videodex.video.errors.VideoError`.
+
 A file holds the frames of several episodes back to back; frame k of the file has pts k in a
 1/fps time base, so episode e starting at frame k0 spans [k0 / fps, (k0 + T) / fps) and its frame
 t is played at k0 / fps + t / fps, exactly the timestamps lerobot queries. Every episode starts on
@@ -14,15 +19,15 @@ a forced IDR frame so a reader can seek straight to it; B-frames are off.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 import av
 import numpy as np
 
-from videodex.data.lerobot_format import LeRobotError
+from videodex.data.lerobot_format import LeRobotExportError
+from videodex.video.encode import VideoWriter
+from videodex.video.errors import VideoError
 
 PIX_FMT_IN = "rgb24"
 PRESET = "ultrafast"  # lossless either way; 2x faster than "medium", ~3% larger
@@ -40,10 +45,6 @@ LOSSLESS_CODECS = frozenset({"libx264rgb"})
 TIME_TOLERANCE_S = 1e-4
 
 
-class VideoError(LeRobotError):
-    """A video file that cannot be written or decoded as expected."""
-
-
 def preferred_codec() -> str:
     """The first encoder of CODECS that this PyAV build provides."""
     for name in CODECS:
@@ -52,67 +53,37 @@ def preferred_codec() -> str:
         except (av.error.FFmpegError, ValueError):  # unknown encoder
             continue
         return name
-    raise VideoError(f"this PyAV build has none of the encoders {list(CODECS)}")
+    raise LeRobotExportError(f"this PyAV build has none of the encoders {list(CODECS)}")
 
 
-class Mp4Writer:
-    """Append episodes of (H, W, 3) uint8 RGB frames to one mp4 file.
+class Mp4Writer(VideoWriter):
+    """LeRobot's settings for the project's writer: episodes of (H, W, 3) uint8 RGB frames
+    appended to one mp4 file with `write_episode`, each starting on a forced IDR frame.
 
-    Use as a context manager or call `close()`; `n_frames` counts the frames written so far.
+    codec: one of CODECS (default `preferred_codec()`); gop: key frame interval in frames. Use
+    as a context manager or call `close()`; `n_frames` counts the frames written so far.
     """
 
     def __init__(
         self, path: Path, *, fps: int, height: int, width: int, gop: int, codec: str | None = None
     ) -> None:
-        self.path = Path(path)
-        self.fps, self.height, self.width, self.gop = fps, height, width, gop
-        self.codec = codec or preferred_codec()
-        if self.codec not in CODECS:
-            raise VideoError(f"{self.path}: codec {self.codec!r} is not one of {list(CODECS)}")
-        pix_fmt, options = CODECS[self.codec]
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._container = av.open(str(self.path), "w")
-        stream = self._container.add_stream(self.codec, rate=fps)
-        stream.width, stream.height, stream.pix_fmt = width, height, pix_fmt
-        stream.time_base = Fraction(1, fps)
-        stream.options = {**options, "preset": PRESET, "g": str(gop), **EXTRA_OPTIONS}
-        self._stream = stream
-        self.n_frames = 0
-
-    def write_episode(self, frames: Iterable[np.ndarray]) -> tuple[float, float]:
-        """Append one episode; returns its (from_timestamp, to_timestamp) in s within the file."""
-        start = self.n_frames
-        for i, frame in enumerate(frames):
-            frame = np.ascontiguousarray(frame)
-            if frame.shape != (self.height, self.width, 3) or frame.dtype != np.uint8:
-                raise VideoError(
-                    f"{self.path}: frame {i} must be ({self.height}, {self.width}, 3) uint8, "
-                    f"got {frame.shape} {frame.dtype}"
-                )
-            vf = av.VideoFrame.from_ndarray(frame, format=PIX_FMT_IN)
-            vf.pts = self.n_frames
-            if i == 0:
-                vf.pict_type = av.video.frame.PictureType.I
-            for packet in self._stream.encode(vf):
-                self._container.mux(packet)
-            self.n_frames += 1
-        if self.n_frames == start:
-            raise VideoError(f"{self.path}: an episode needs at least one frame")
-        return start / self.fps, self.n_frames / self.fps
-
-    def close(self) -> None:
-        if self._container is None:
-            return
-        for packet in self._stream.encode():
-            self._container.mux(packet)
-        self._container.close()
-        self._container = None
-
-    def __enter__(self) -> Mp4Writer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        codec = codec or preferred_codec()
+        if codec not in CODECS:
+            raise LeRobotExportError(f"{path}: codec {codec!r} is not one of {list(CODECS)}")
+        pix_fmt, options = CODECS[codec]
+        super().__init__(
+            path,
+            fps,
+            codec,
+            crf=None,  # CODECS gives crf or qp
+            gop=gop,
+            preset=PRESET,
+            pix_fmt=pix_fmt,
+            options={**options, **EXTRA_OPTIONS},
+            size=(width, height),
+            atomic=False,
+        )
+        self.height, self.width = height, width
 
 
 def probe_video_info(path: Path) -> dict[str, Any]:
@@ -130,7 +101,7 @@ def probe_video_info(path: Path) -> dict[str, Any]:
                 "has_audio": len(container.streams.audio) > 0,
             }
     except (av.error.FFmpegError, IndexError) as e:
-        raise VideoError(f"{path}: cannot read a video stream ({e})") from e
+        raise VideoError(path, f"cannot read a video stream ({e})") from e
 
 
 class Mp4Reader:
@@ -139,12 +110,12 @@ class Mp4Reader:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         if not self.path.is_file():
-            raise VideoError(f"{self.path}: missing video file")
+            raise VideoError(self.path, "missing video file")
         try:
             self._container = av.open(str(self.path))
             self._stream = self._container.streams.video[0]
         except (av.error.FFmpegError, IndexError) as e:
-            raise VideoError(f"{self.path}: cannot open a video stream ({e})") from e
+            raise VideoError(self.path, f"cannot open a video stream ({e})") from e
 
     def frames(self, from_timestamp: float, n: int) -> np.ndarray:
         """The n frames played from `from_timestamp` on: (n, H, W, 3) uint8 RGB."""
@@ -160,8 +131,8 @@ class Mp4Reader:
             if len(out) == n:
                 return np.stack(out)
         raise VideoError(
-            f"{self.path}: wanted {n} frame(s) from t={from_timestamp:.4f} s, the file ends "
-            f"after {len(out)}"
+            self.path,
+            f"wanted {n} frame(s) from t={from_timestamp:.4f} s, the file ends after {len(out)}",
         )
 
     def frame_at(self, timestamp: float) -> np.ndarray:

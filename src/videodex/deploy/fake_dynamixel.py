@@ -338,7 +338,8 @@ def _u16(p: bytes, k: int) -> int:
 
 
 class FakeSerial:
-    """The part of `serial.Serial` that dynamixel_sdk's PortHandler uses."""
+    """The part of `serial.Serial` that dynamixel_sdk's PortHandler uses, with its signatures
+    (`sdk_interfaces.SERIAL`; tests/deploy/test_fake_interfaces.py holds them equal)."""
 
     def __init__(self, bus: FakeBus) -> None:
         self.bus = bus
@@ -359,9 +360,9 @@ class FakeSerial:
         self.rx += self.bus.handle(pkt)
         return len(raw)
 
-    def read(self, n: int) -> bytes:
-        out = bytes(self.rx[:n])
-        del self.rx[:n]
+    def read(self, size: int = 1) -> bytes:
+        out = bytes(self.rx[:size])
+        del self.rx[:size]
         return out
 
     @property
@@ -377,7 +378,7 @@ class FakeSerial:
 
 class FakePortHandler(PortHandler):
     """A PortHandler whose serial port is a FakeSerial on `bus` (everything above it is the
-    real dynamixel_sdk code)."""
+    real dynamixel_sdk code); `setupPort` is the SDK's, with FakeSerial for serial.Serial."""
 
     def __init__(self, bus: FakeBus, port_name: str = "fake://leap") -> None:
         super().__init__(port_name)
@@ -388,5 +389,6 @@ class FakePortHandler(PortHandler):
             self.closePort()
         self.ser = FakeSerial(self.bus)
         self.is_open = True
+        self.ser.reset_input_buffer()
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
         return True

@@ -32,7 +32,9 @@ class Call:
 
 
 class FakeXArmAPI:
-    """Same method names and return conventions as XArmAPI (code, or (code, value))."""
+    """The signatures and return conventions (code, or (code, value)) of XArmAPI, as
+    `sdk_interfaces.XARM_API` records them (tests/deploy/test_fake_interfaces.py holds them
+    equal); the constructor is the fake's own."""
 
     def __init__(
         self, q0: np.ndarray | None = None, error_code: int = 0, warn_code: int = 0
@@ -81,8 +83,8 @@ class FakeXArmAPI:
         return [c.name for c in self.calls]
 
     # ------------------------------------------------------------------ connection, state
-    def connect(self, *args, **kwargs) -> None:
-        self._log("connect", *args, **kwargs)
+    def connect(self, port=None, baudrate=None, timeout=None, axis=None, **kwargs) -> None:
+        self._log("connect", port=port, baudrate=baudrate, timeout=timeout, axis=axis, **kwargs)
         self.connected = True
 
     def disconnect(self) -> None:
@@ -143,7 +145,9 @@ class FakeXArmAPI:
                 self.state = 4
             self._inject = None
 
-    def set_servo_angle_j(self, angles, speed=None, mvacc=None, mvtime=None, is_radian=None, **kw):
+    def set_servo_angle_j(
+        self, angles, speed=None, mvacc=None, mvtime=None, is_radian=None, **kwargs
+    ):
         self._log("set_servo_angle_j", list(angles), is_radian=is_radian)
         code = self._servo_ok()
         if code:
@@ -155,11 +159,22 @@ class FakeXArmAPI:
         self._after_command()
         return 0
 
-    def set_servo_cartesian(self, mvpose, speed=None, mvacc=None, mvtime=0, is_radian=None, **kw):
+    def set_servo_cartesian(
+        self,
+        mvpose,
+        speed=None,
+        mvacc=None,
+        mvtime=0,
+        is_radian=None,
+        is_tool_coord=False,
+        **kwargs,
+    ):
         self._log("set_servo_cartesian", list(mvpose), is_radian=is_radian)
         code = self._servo_ok()
         if code:
             return code
+        if is_tool_coord:
+            raise AssertionError("the fake models base-frame poses only (is_tool_coord=False)")
         self.pose = list(mvpose)
         self._after_command()
         return 0
@@ -191,26 +206,28 @@ class FakeXArmAPI:
         return self.q.copy()
 
     # ------------------------------------------------------------------ gripper
-    def set_gripper_mode(self, mode, **kw) -> int:
+    def set_gripper_mode(self, mode, **kwargs) -> int:
         self._log("set_gripper_mode", mode)
         return 0
 
-    def set_gripper_enable(self, enable, **kw) -> int:
+    def set_gripper_enable(self, enable, **kwargs) -> int:
         self._log("set_gripper_enable", enable)
         self.gripper_enabled = bool(enable)
         return 0
 
-    def set_gripper_speed(self, speed, **kw) -> int:
+    def set_gripper_speed(self, speed, **kwargs) -> int:
         self._log("set_gripper_speed", speed)
         return 0
 
-    def set_gripper_position(self, pos, wait=False, speed=None, auto_enable=False, **kw) -> int:
+    def set_gripper_position(
+        self, pos, wait=False, speed=None, auto_enable=False, timeout=None, **kwargs
+    ) -> int:
         self._log("set_gripper_position", pos, wait=wait)
         if not self.gripper_enabled:
             return CODE_NOT_READY
         self.gripper_pos = float(pos)
         return 0
 
-    def get_gripper_position(self, **kw):
+    def get_gripper_position(self, **kwargs):
         self._log("get_gripper_position")
         return 0, self.gripper_pos

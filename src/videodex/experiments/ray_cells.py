@@ -12,8 +12,10 @@ Faults: a task whose worker process dies (killed, out of memory, node lost) is r
 `max_retries` times by Ray; a cell that raises fails alone, with its reason in the report.
 
 Ray is joined at `address` (or `RAY_ADDRESS`); without either a local instance is started with
-`num_cpus` workers. An address that does not answer is refused in one line before Ray is
-asked to connect (Ray itself would wait about a minute).
+`num_cpus` CPUs, so at most that many cells run at once there (on a cluster, as many as its
+CPUs take). An address that does not answer is refused in one line before Ray is asked to
+connect (Ray itself would wait about a minute). The tasks are mapped by `videodex.engine`, as
+every command's are; a cell keeps its threads (it trains a policy).
 """
 
 from __future__ import annotations
@@ -22,9 +24,9 @@ import dataclasses
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from videodex.engine import init_ray
+from videodex.engine import Engine, Workers, init_ray
 
-ENGINES = ("local", "ray")
+__all__ = ["CellResources", "cell_task", "init_ray", "map_cells"]  # init_ray: Ray as cells get it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,17 +56,15 @@ def map_cells(
 ) -> Iterator[tuple[int, Any, BaseException | None]]:
     """Run `fn(*job)` for every job as a Ray task; yields (job index, result, error) as tasks
     finish (error: what the task raised, or why its worker died after the retries)."""
-    ray = init_ray(address, num_cpus)
-    task = ray.remote(max_retries=max_retries, **resources.options())(fn)
-    pending = {task.remote(*job): i for i, job in enumerate(jobs)}
-    while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
-        i = pending.pop(done[0])
-        try:
-            yield i, ray.get(done[0]), None
-        except Exception as e:  # the cell raised, or its worker died past the retries
-            cause = getattr(e, "cause", None)
-            yield i, None, cause if isinstance(cause, BaseException) else e
+    options = {"max_retries": max_retries, **resources.options()}
+    with Workers(None, Engine.RAY, address=address, ray_cpus=num_cpus, one_thread=False,
+                 ray_options=options) as pool:  # fmt: skip
+        for out in pool.map(_star, jobs, fn):  # the cell raised, or its worker died past retries
+            yield out.index, out.value, out.error
+
+
+def _star(job: tuple[Any, ...], fn: Callable[..., Any]) -> Any:
+    return fn(*job)
 
 
 def cell_task(ctx: Any, recipe: Any, task: Any, split: str) -> dict[str, Any]:

@@ -32,13 +32,12 @@ import enum
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from videodex.geometry.errors import DegenerateInputError, ShapeError
 from videodex.geometry.frames import CAMERA_FROM_A
 from videodex.geometry.intrinsics import Intrinsics
 from videodex.geometry.signal import lowpass_zero_phase
-from videodex.geometry.so3 import log_so3
+from videodex.geometry.so3 import log_so3, slerp
 
 G = 9.80665  # m/s^2
 
@@ -186,65 +185,15 @@ def imu_scale(
     """
     T, ok = _tracked(T_c1_ct, times)
     t = np.asarray(times, dtype=np.float64)
-    a = np.asarray(accel, dtype=np.float64)
-    ta = np.asarray(t_accel, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 3 or ta.shape != (len(a),):
-        raise ShapeError(f"accel (N, 3) and t_accel (N,) expected, got {a.shape}, {ta.shape}")
+    a, ta = _accel_samples(accel, t_accel)
     if ok.sum() < 10:
         raise ScaleError(f"imu_scale: {int(ok.sum())} tracked frames, need >= 10")
-    k_max = max(1, round(window_s / float(np.median(np.diff(t)))))
-    for k in range(k_max, max(1, k_max // 2) - 1, -1):  # shorter windows where tracks break
-        i2 = np.arange(k, len(t) - k)
-        i2 = i2[ok[i2 - k] & ok[i2] & ok[i2 + k]]
-        i2 = i2[(t[i2 - k] >= ta[0]) & (t[i2 + k] <= ta[-1])]
-        if len(i2) >= 8:
-            break
-    else:
-        raise ScaleError(f"imu_scale: {len(i2)} tracked windows overlap the IMU record, need 8")
-    # the specific force rotated into C1 at the IMU samples (odometry rotations, slerped)
-    span = (ta >= t[i2[0] - k]) & (ta <= t[i2[-1] + k])
-    tt = t[ok]
-    rots = Slerp(tt, Rotation.from_matrix(T[ok, :3, :3]))
-    R_ct = np.asarray(R_camera_accel, dtype=np.float64)
-    f_c1 = rots(np.clip(ta[span], tt[0], tt[-1])).apply(a[span] @ R_ct.T)
-    ts = ta[span]
-    dts = np.gradient(ts)
-    p = T[:, :3, 3]
-    n = len(i2)
-    D = np.zeros((n, 3))
-    F = np.zeros((n, 3))
-    H = np.zeros(n)
-    for r, i in enumerate(i2):
-        t1, t2, t3 = t[i - k], t[i], t[i + k]
-        h1, h2 = t2 - t1, t3 - t2
-        D[r] = (p[i + k] - p[i]) / h2 - (p[i] - p[i - k]) / h1
-        sel = (ts > t1) & (ts < t3)
-        B = np.where(ts[sel] <= t2, (ts[sel] - t1) / h1, (t3 - ts[sel]) / h2)
-        F[r] = np.sum((B * dts[sel])[:, None] * f_c1[sel], axis=0)
-        H[r] = 0.5 * (h1 + h2)
-    # linear model per window (3 rows): [D | -H I] [s, g] = F; Huber IRLS
-    M = np.zeros((3 * n, 4))
-    M[:, 0] = D.reshape(-1)
-    M[:, 1:] = -np.repeat(H, 3)[:, None] * np.tile(np.eye(3), (n, 1))
-    b = F.reshape(-1)
-    w = np.ones(n)
-    x = np.zeros(4)
-    for _ in range(10):
-        sw = np.repeat(np.sqrt(w), 3)
-        x, *_ = np.linalg.lstsq(M * sw[:, None], b * sw, rcond=None)
-        r = np.linalg.norm((M @ x - b).reshape(n, 3), axis=1) / H
-        w = _huber_weights(r, huber * (1.4826 * np.median(r) + 1e-9))
+    k, i2 = _difference_windows(t, ok, ta, window_s)
+    ts, f_c1 = _specific_force_c1(T, ok, t, a, ta, R_camera_accel, t[i2[0] - k], t[i2[-1] + k])
+    D, F, H = _window_integrals(T[:, :3, 3], t, i2, k, ts, f_c1)
+    x, w = _fit_free_gravity(D, F, H, huber)
     g_free = x[1:]
-    # refine with |g| = G: alternate the closed-form s and the projected gravity
-    s, g = float(x[0]), G * g_free / max(np.linalg.norm(g_free), 1e-9)
-    for _ in range(50):
-        Fg = F + H[:, None] * g  # = s D + noise; the odometry's noise dominates, so regress
-        # D on the accelerometer side (no attenuation by the odometry's noise)
-        s = float(np.sum(w[:, None] * Fg**2) / max(np.sum(w[:, None] * D * Fg), 1e-12))
-        mean = np.sum((w * H)[:, None] * (s * D - F), axis=0)
-        g = G * mean / max(np.linalg.norm(mean), 1e-9)
-        r = np.linalg.norm(s * D - H[:, None] * g - F, axis=1) / H
-        w = _huber_weights(r, huber * (1.4826 * np.median(r) + 1e-9))
+    s, g, w, r = _fit_unit_gravity(D, F, H, x, w, huber)
     Fg = F + H[:, None] * g  # the accelerometer's view of s * D
     var = F / H[:, None] - np.mean(F / H[:, None], axis=0)  # gravity is constant in C1
     excitation = float(np.sqrt(np.mean(np.sum(var**2, axis=1))))
@@ -254,7 +203,7 @@ def imu_scale(
         "residual_rms": float(np.sqrt(np.mean(r**2))),
         "excitation": excitation,
         "correlation": corr,
-        "n_windows": n,
+        "n_windows": len(i2),
         "window_s": float(np.median(t[i2 + k] - t[i2 - k]) / 2),
         "weight_mean": float(w.mean()),
     }
@@ -270,6 +219,118 @@ def imu_scale(
             "wrong accelerometer axes"
         )
     return ScaleEstimate(s, ScaleMethod.IMU, quality)
+
+
+def _accel_samples(accel: np.ndarray, t_accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """accel (N, 3) and t_accel (N,) as float arrays; ShapeError otherwise."""
+    a = np.asarray(accel, dtype=np.float64)
+    ta = np.asarray(t_accel, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3 or ta.shape != (len(a),):
+        raise ShapeError(f"accel (N, 3) and t_accel (N,) expected, got {a.shape}, {ta.shape}")
+    return a, ta
+
+
+def _difference_windows(
+    t: np.ndarray, ok: np.ndarray, ta: np.ndarray, window_s: float
+) -> tuple[int, np.ndarray]:
+    """(k, i2): the windows t[i - k] < t[i] < t[i + k] (frames) of the second differences.
+
+    All three frames of a window are tracked (`ok` (T,) bool) and lie within the IMU record
+    (ta (N,) s). k is window_s in frames, shortened down to half where lost frames leave
+    fewer than 8 windows; i2 (n,) are the windows' centre frames. Raises ScaleError.
+    """
+    k_max = max(1, round(window_s / float(np.median(np.diff(t)))))
+    for k in range(k_max, max(1, k_max // 2) - 1, -1):  # shorter windows where tracks break
+        i2 = np.arange(k, len(t) - k)
+        i2 = i2[ok[i2 - k] & ok[i2] & ok[i2 + k]]
+        i2 = i2[(t[i2 - k] >= ta[0]) & (t[i2 + k] <= ta[-1])]
+        if len(i2) >= 8:
+            return k, i2
+    raise ScaleError(f"imu_scale: {len(i2)} tracked windows overlap the IMU record, need 8")
+
+
+def _specific_force_c1(
+    T: np.ndarray,
+    ok: np.ndarray,
+    t: np.ndarray,
+    a: np.ndarray,
+    ta: np.ndarray,
+    R_camera_accel: np.ndarray,
+    t_lo: float,
+    t_hi: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(ts (S,) s, f_c1 (S, 3) m/s^2): the accelerometer samples a (N, 3) in frame A at ta
+    (N,) s within [t_lo, t_hi], rotated into C1 by the odometry rotations T (T, 4, 4) of the
+    tracked frames (`ok`), slerped to the sample times (held beyond the first and last)."""
+    span = (ta >= t_lo) & (ta <= t_hi)
+    ts = ta[span]
+    tt = t[ok]
+    R_c1_ct = slerp(tt, T[ok, :3, :3], np.clip(ts, tt[0], tt[-1]))
+    R_ct = np.asarray(R_camera_accel, dtype=np.float64)
+    return ts, np.einsum("ijk,ik->ij", R_c1_ct, a[span] @ R_ct.T)
+
+
+def _window_integrals(
+    p: np.ndarray, t: np.ndarray, i2: np.ndarray, k: int, ts: np.ndarray, f_c1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both sides of the model per window (see `imu_scale`), for positions p (T, 3) at t (T,):
+    D (n, 3) the second difference (p3 - p2) / h2 - (p2 - p1) / h1, F (n, 3) the integral of
+    the hat kernel times f_c1 (S, 3) over its samples ts (S,), H (n,) = (h1 + h2) / 2 s."""
+    dts = np.gradient(ts)
+    n = len(i2)
+    D = np.zeros((n, 3))
+    F = np.zeros((n, 3))
+    H = np.zeros(n)
+    for r, i in enumerate(i2):
+        t1, t2, t3 = t[i - k], t[i], t[i + k]
+        h1, h2 = t2 - t1, t3 - t2
+        D[r] = (p[i + k] - p[i]) / h2 - (p[i] - p[i - k]) / h1
+        sel = (ts > t1) & (ts < t3)
+        B = np.where(ts[sel] <= t2, (ts[sel] - t1) / h1, (t3 - ts[sel]) / h2)
+        F[r] = np.sum((B * dts[sel])[:, None] * f_c1[sel], axis=0)
+        H[r] = 0.5 * (h1 + h2)
+    return D, F, H
+
+
+def _fit_free_gravity(
+    D: np.ndarray, F: np.ndarray, H: np.ndarray, huber: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(x, w): x = (s, g_c1) (4,) fitting s D - H g = F per window with free gravity, by
+    Huber-reweighted least squares (10 rounds); w (n,) the last window weights."""
+    n = len(D)
+    # linear model per window (3 rows): [D | -H I] [s, g] = F; Huber IRLS
+    M = np.zeros((3 * n, 4))
+    M[:, 0] = D.reshape(-1)
+    M[:, 1:] = -np.repeat(H, 3)[:, None] * np.tile(np.eye(3), (n, 1))
+    b = F.reshape(-1)
+    w = np.ones(n)
+    x = np.zeros(4)
+    for _ in range(10):
+        sw = np.repeat(np.sqrt(w), 3)
+        x, *_ = np.linalg.lstsq(M * sw[:, None], b * sw, rcond=None)
+        r = np.linalg.norm((M @ x - b).reshape(n, 3), axis=1) / H
+        w = _huber_weights(r, huber * (1.4826 * np.median(r) + 1e-9))
+    return x, w
+
+
+def _fit_unit_gravity(
+    D: np.ndarray, F: np.ndarray, H: np.ndarray, x: np.ndarray, w: np.ndarray, huber: float
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """(s, g, w, r): the free fit x = (s, g) refined with |g| = G (50 rounds alternating the
+    closed-form s and the projected gravity, Huber-reweighted from the weights w);
+    r (n,) the last residuals per window (m/s^2)."""
+    g_free = x[1:]
+    # refine with |g| = G: alternate the closed-form s and the projected gravity
+    s, g = float(x[0]), G * g_free / max(np.linalg.norm(g_free), 1e-9)
+    for _ in range(50):
+        Fg = F + H[:, None] * g  # = s D + noise; the odometry's noise dominates, so regress
+        # D on the accelerometer side (no attenuation by the odometry's noise)
+        s = float(np.sum(w[:, None] * Fg**2) / max(np.sum(w[:, None] * D * Fg), 1e-12))
+        mean = np.sum((w * H)[:, None] * (s * D - F), axis=0)
+        g = G * mean / max(np.linalg.norm(mean), 1e-9)
+        r = np.linalg.norm(s * D - H[:, None] * g - F, axis=1) / H
+        w = _huber_weights(r, huber * (1.4826 * np.median(r) + 1e-9))
+    return s, g, w, r
 
 
 def _plane(X: np.ndarray, rng: np.random.Generator, iters: int = 30) -> tuple[np.ndarray, float]:

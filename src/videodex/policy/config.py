@@ -105,7 +105,9 @@ class PolicyConfig:
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    """Training schedule. Steps are optimiser steps; a stage with 0 steps is skipped."""
+    """The policy's training schedule (the hand-retargeting network has its own,
+    `videodex.retarget.hand_network.HandNetTrainConfig`). Steps are optimiser steps; a stage with
+    0 steps is skipped."""
 
     method: Method = Method.VIDEODEX
     pretrain_steps: int = 2000

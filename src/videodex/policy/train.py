@@ -14,6 +14,7 @@ import json
 import logging
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -21,8 +22,9 @@ from tqdm import tqdm
 
 from videodex.data.atomic import atomic_write_csv
 from videodex.data.check import check_shards
-from videodex.data.stats import merge_stats
+from videodex.data.stats import NormStats, merge_stats
 from videodex.data.store import TrajectoryStore
+from videodex.data.trajectory import Embodiment
 from videodex.errors import VideodexError
 from videodex.policy import checkpoint
 from videodex.policy.augment import build_augment, to_float
@@ -58,6 +60,72 @@ def _resume_key(train_cfg: TrainConfig, policy_cfg: PolicyConfig, datasets: dict
     return {"train": t, "policy": to_dict(policy_cfg), "datasets": datasets}
 
 
+def _last_path(out: Path) -> Path:
+    """The checkpoint a run resumes from (written every `ckpt_every` steps)."""
+    return out / "checkpoints" / "last.pt"
+
+
+@dataclasses.dataclass
+class _Data:
+    """The run's datasets and what is read from them before training starts."""
+
+    stages: list[tuple[str, TrajectoryStore, int]]  # (stage name, store, steps), in run order
+    stats: NormStats  # the normaliser saved in every checkpoint
+    embodiment: Embodiment
+    datasets: dict[str, dict[str, str]]  # stage name -> path and fingerprint (for resuming)
+    tasks: list[str]  # what the final stage learned
+
+    @property
+    def total_steps(self) -> int:
+        return sum(s for _, _, s in self.stages)
+
+
+@dataclasses.dataclass
+class _Resume:
+    """Where a run starts: stage index, step within it, Adam's state and the unlogged losses."""
+
+    stage: int = 0
+    step: int = 0
+    optimizer: dict | None = None
+    running: list[float] = dataclasses.field(default_factory=list)
+
+
+@dataclasses.dataclass
+class _Run:
+    """What stays fixed over a run: configs, data facts, the model's identity, the files."""
+
+    out: Path
+    train_cfg: TrainConfig
+    policy_cfg: PolicyConfig
+    data: _Data
+    identity: dict
+    key: dict  # the resume key (`_resume_key`)
+    device: str
+    augment: torch.nn.Module | None
+    stop_after: int | None
+
+    @property
+    def last(self) -> Path:
+        return _last_path(self.out)
+
+    @property
+    def metrics_path(self) -> Path:
+        return self.out / "metrics.csv"
+
+
+@dataclasses.dataclass
+class _Progress:
+    """What changes over a run: steps, the metrics rows, the last logged loss per stage."""
+
+    global_step: int
+    rows: list[dict]
+    writer: Any  # a SummaryWriter, or None without tensorboard
+    bar: tqdm
+    t0: float = dataclasses.field(default_factory=time.perf_counter)
+    steps_done: int = 0
+    final_loss: dict[str, float] = dataclasses.field(default_factory=dict)
+
+
 def train(
     train_cfg: TrainConfig,
     policy_cfg: PolicyConfig,
@@ -73,6 +141,55 @@ def train(
     stop_after: stop (with a checkpoint) after this many global steps — for tests of resume.
     """
     out = Path(out)
+    # the order below is the order in which torch's global generator is drawn from: keep it
+    _check_method(train_cfg, policy_cfg, pretrain)
+    data = _open_data(train_cfg, policy_cfg, pretrain, finetune)
+    device = train_cfg.device.resolve()
+    model, identity = _build_model(train_cfg, policy_cfg, device)  # seeds torch first
+    key = _resume_key(train_cfg, policy_cfg, data.datasets)
+    out.mkdir(parents=True, exist_ok=True)
+    resume = _resume(out, key, model, device)
+    (out / "config.json").write_text(json.dumps({**key, "encoder": identity}, indent=2) + "\n")
+    stages = _load_stages(data, model, identity, out, train_cfg, policy_cfg, device)
+    augment = build_augment(policy_cfg.image_size).to(device) if train_cfg.augment else None
+    run = _Run(out, train_cfg, policy_cfg, data, identity, key, device, augment, stop_after)
+
+    resumed_from = sum(s for _, _, s in data.stages[: resume.stage]) + resume.step
+    prog = _Progress(
+        global_step=resumed_from,
+        rows=_read_metrics(run.metrics_path, before=(resume.stage, resume.step)),
+        writer=_tensorboard(out / "tb"),
+        bar=tqdm(
+            total=data.total_steps,
+            initial=resumed_from,
+            desc=f"train {train_cfg.method.value}",
+            disable=not progress,
+        ),
+    )
+    stopped = False
+    for si, stage_data in enumerate(stages):
+        if si >= resume.stage and _run_stage(run, model, stage_data, si, resume, prog):
+            stopped = True
+            break
+    prog.bar.close()
+    if prog.writer is not None:
+        prog.writer.close()
+    elapsed = time.perf_counter() - prog.t0
+    final = out / "policy.pt"
+    if not stopped:
+        _save_final(run, model, prog, final)
+    return TrainResult(
+        final if not stopped else run.last,
+        prog.final_loss,
+        prog.steps_done / elapsed if elapsed > 0 else 0.0,
+        resumed_from,
+    )
+
+
+def _check_method(
+    train_cfg: TrainConfig, policy_cfg: PolicyConfig, pretrain: str | Path | None
+) -> None:
+    """Refuse a method given data it does not use, or the wrong architecture (ConfigError)."""
     spec = train_cfg.spec
     if spec.pretrain and pretrain is None:
         raise ConfigError(
@@ -84,14 +201,24 @@ def train(
         raise ConfigError(
             f"method {train_cfg.method.value} needs architecture {spec.architecture.value}"
         )
+
+
+def _open_data(
+    train_cfg: TrainConfig,
+    policy_cfg: PolicyConfig,
+    pretrain: str | Path | None,
+    finetune: str | Path | None,
+) -> _Data:
+    """Open and check the stages' datasets (those given, with a positive number of steps): not
+    empty, shards intact, one embodiment that matches the policy's hand; and the normaliser."""
     stages_in = [
         ("pretrain", pretrain, train_cfg.pretrain_steps),
         ("finetune", finetune, train_cfg.finetune_steps),
     ]
-    stages_in = [(n, TrajectoryStore(p), s) for n, p, s in stages_in if p is not None and s > 0]
-    if not stages_in:
+    stages = [(n, TrajectoryStore(p), s) for n, p, s in stages_in if p is not None and s > 0]
+    if not stages:
         raise ConfigError("nothing to train: give a dataset with a positive number of steps")
-    stores = [s for _, s, _ in stages_in]
+    stores = [s for _, s, _ in stages]
     for s in stores:
         if len(s) == 0:
             raise ConfigError(f"{s.root}: dataset is empty")
@@ -107,11 +234,17 @@ def train(
     if train_cfg.normalizer == "merged":
         stats = merge_stats([s.stats() for s in stores])
     else:  # one normaliser for every method: the robot (fine-tuning) data alone
-        stats = stages_in[-1][1].stats()
-    datasets = {n: {"path": str(s.root), "fingerprint": s.fingerprint()} for n, s, _ in stages_in}
-    tasks = sorted(set(stages_in[-1][1].column("task")))  # what the final stage learned
-    device = train_cfg.device.resolve()
+        stats = stages[-1][1].stats()
+    datasets = {n: {"path": str(s.root), "fingerprint": s.fingerprint()} for n, s, _ in stages}
+    tasks = sorted(set(stages[-1][1].column("task")))
+    return _Data(stages, stats, embodiment, datasets, tasks)
 
+
+def _build_model(
+    train_cfg: TrainConfig, policy_cfg: PolicyConfig, device: str
+) -> tuple[TrajectoryPolicy, dict]:
+    """Seed torch with `train_cfg.seed`, then build the encoder and the policy on `device`
+    (the encoder frozen when asked). -> (model, the encoder's identity dict)."""
     torch.manual_seed(train_cfg.seed)
     encoder = build_encoder(
         policy_cfg.encoder,
@@ -121,139 +254,156 @@ def train(
     model = TrajectoryPolicy(encoder, policy_cfg).to(device)
     if train_cfg.freeze_encoder:
         model.encoder.freeze()  # no grads, and BatchNorm statistics stay put under model.train()
-    identity = encoder.identity.to_dict()
+    return model, encoder.identity.to_dict()
 
-    key = _resume_key(train_cfg, policy_cfg, datasets)
-    out.mkdir(parents=True, exist_ok=True)
-    last = out / "checkpoints" / "last.pt"
-    start_stage, start_step, opt_state, start_running = 0, 0, None, []
-    if last.exists():
-        blob = checkpoint.load(last, map_location=device)
-        if blob.get("resume_key") != key:
-            raise ConfigError(f"{out}: holds a run with another config or data; use a new --out")
-        model.load_state_dict(blob["model"])
-        start_stage, start_step, opt_state = blob["stage"], blob["stage_step"], blob["optimizer"]
-        start_running = list(blob.get("running_loss", []))
-        log.info("resuming %s at stage %d step %d", out, start_stage, start_step)
-    (out / "config.json").write_text(json.dumps({**key, "encoder": identity}, indent=2) + "\n")
 
-    stages = [load_stage(n, s, stats) for n, s, _ in stages_in]
+def _resume(out: Path, key: dict, model: TrajectoryPolicy, device: str) -> _Resume:
+    """Load `out/checkpoints/last.pt` into `model` if there is one (it must hold a run with the
+    same resume `key`: ConfigError otherwise) and say where to go on; a fresh start otherwise."""
+    last = _last_path(out)
+    if not last.exists():
+        return _Resume()
+    blob = checkpoint.load(last, map_location=device)
+    if blob.get("resume_key") != key:
+        raise ConfigError(f"{out}: holds a run with another config or data; use a new --out")
+    model.load_state_dict(blob["model"])
+    log.info("resuming %s at stage %d step %d", out, blob["stage"], blob["stage_step"])
+    return _Resume(
+        blob["stage"], blob["stage_step"], blob["optimizer"], list(blob.get("running_loss", []))
+    )
+
+
+def _load_stages(
+    data: _Data,
+    model: TrajectoryPolicy,
+    identity: dict,
+    out: Path,
+    train_cfg: TrainConfig,
+    policy_cfg: PolicyConfig,
+    device: str,
+) -> list[StageData]:
+    """The stages' normalised tensors; with a frozen encoder, its features of every image (and
+    of `aug_views` augmented views) cached under `out/features`."""
+    stages = [load_stage(n, s, data.stats) for n, s, _ in data.stages]
     if train_cfg.freeze_encoder:
         views = train_cfg.aug_views if train_cfg.augment else 0
-        for st, (_, s, _) in zip(stages, stages_in, strict=True):
+        for st, (_, s, _) in zip(stages, data.stages, strict=True):
             cache_frozen_features(st, s, model.encoder, identity, out / "features",
                                   image_size=policy_cfg.image_size, views=views,
                                   seed=train_cfg.seed, device=device, bf16=train_cfg.bf16)  # fmt: skip
-    augment = build_augment(policy_cfg.image_size).to(device) if train_cfg.augment else None
+    return stages
 
-    metrics_path = out / "metrics.csv"
-    rows = _read_metrics(metrics_path, before=(start_stage, start_step))
-    global_step = sum(s for _, _, s in stages_in[:start_stage]) + start_step
-    resumed_from = global_step
-    writer = _tensorboard(out / "tb")
-    t0, steps_done = time.perf_counter(), 0
-    final_loss: dict[str, float] = {}
-    total = sum(s for _, _, s in stages_in)
-    bar = tqdm(
-        total=total,
-        initial=global_step,
-        desc=f"train {train_cfg.method.value}",
-        disable=not progress,
+
+def _run_stage(
+    run: _Run,
+    model: TrajectoryPolicy,
+    data: StageData,
+    si: int,
+    resume: _Resume,
+    prog: _Progress,
+) -> bool:
+    """Train stage `si` from its first step (or from `resume`'s, when it is the resumed stage)
+    to its last with a fresh Adam, logging and checkpointing as it goes. -> whether the run
+    stopped early (`stop_after`)."""
+    name, _, n_steps = run.data.stages[si]
+    cfg = run.train_cfg
+    params = [p for p in model.parameters() if p.requires_grad]
+    # fused Adam: one kernel over all parameters, 3-4x faster than the per-tensor loop on CPU
+    # (the NDP heads hold millions of weights: 512 x D x N for N = 300 basis functions).
+    opt = torch.optim.Adam(params, lr=cfg.lr, fused=True)
+    resumed = si == resume.stage
+    if resumed and resume.optimizer is not None:
+        opt.load_state_dict(resume.optimizer)
+    model.train()
+    running = list(resume.running) if resumed else []
+    for step in range(resume.step if resumed else 0, n_steps):
+        loss = _step(model, opt, data, run.augment, cfg, run.policy_cfg, si, step, run.device)
+        if not np.isfinite(loss):
+            raise TrainingDivergedError(
+                f"{run.out}: loss is {loss} at stage {name} step {step}; last good checkpoint: "
+                f"{run.last if run.last.exists() else 'none'} (try a lower --lr)"
+            )
+        running.append(loss)
+        prog.global_step += 1
+        prog.steps_done += 1
+        prog.bar.update(1)
+        if (step + 1) % cfg.log_every == 0 or step + 1 == n_steps:
+            _log_loss(prog, name, si, step, float(np.mean(running)))
+            running = []
+        done = step + 1 == n_steps
+        must_stop = run.stop_after is not None and prog.global_step >= run.stop_after
+        if (step + 1) % cfg.ckpt_every == 0 or done or must_stop:
+            nxt = (si + 1, 0) if done else (si, step + 1)
+            _save_last(run, model, None if done else opt, nxt, running, prog)
+        if must_stop:
+            return True
+    return False
+
+
+def _log_loss(prog: _Progress, name: str, si: int, step: int, mean: float) -> None:
+    """Record the mean loss since the last row: a metrics row, the bar, TensorBoard."""
+    prog.rows.append(
+        {
+            "stage": name,
+            "stage_index": si,
+            "step": step + 1,
+            "global_step": prog.global_step,
+            "loss": mean,
+            "seconds": time.perf_counter() - prog.t0,
+        }
     )
-    stopped = False
-    for si, ((name, _, n_steps), data) in enumerate(zip(stages_in, stages, strict=True)):
-        if si < start_stage:
-            continue
-        params = [p for p in model.parameters() if p.requires_grad]
-        # fused Adam: one kernel over all parameters, 3-4x faster than the per-tensor loop on CPU
-        # (the NDP heads hold millions of weights: 512 x D x N for N = 300 basis functions).
-        opt = torch.optim.Adam(params, lr=train_cfg.lr, fused=True)
-        step0 = start_step if si == start_stage else 0
-        if si == start_stage and opt_state is not None:
-            opt.load_state_dict(opt_state)
-        model.train()
-        running = list(start_running) if si == start_stage else []
-        for step in range(step0, n_steps):
-            loss = _step(model, opt, data, augment, train_cfg, policy_cfg, si, step, device)
-            if not np.isfinite(loss):
-                raise TrainingDivergedError(
-                    f"{out}: loss is {loss} at stage {name} step {step}; last good checkpoint: "
-                    f"{last if last.exists() else 'none'} (try a lower --lr)"
-                )
-            running.append(loss)
-            global_step += 1
-            steps_done += 1
-            bar.update(1)
-            if (step + 1) % train_cfg.log_every == 0 or step + 1 == n_steps:
-                mean = float(np.mean(running))
-                running = []
-                rows.append(
-                    {
-                        "stage": name,
-                        "stage_index": si,
-                        "step": step + 1,
-                        "global_step": global_step,
-                        "loss": mean,
-                        "seconds": time.perf_counter() - t0,
-                    }
-                )
-                bar.set_postfix(stage=name, loss=f"{mean:.4f}")
-                if writer is not None:
-                    writer.add_scalar(f"loss/{name}", mean, global_step)
-                final_loss[name] = mean
-            done = step + 1 == n_steps
-            must_stop = stop_after is not None and global_step >= stop_after
-            if (step + 1) % train_cfg.ckpt_every == 0 or done or must_stop:
-                nxt = (si + 1, 0) if done else (si, step + 1)
-                checkpoint.save(
-                    last,
-                    model=model,
-                    policy_cfg=policy_cfg,
-                    train_cfg=train_cfg,
-                    stats=stats,
-                    encoder_identity=identity,
-                    embodiment=embodiment.value,
-                    tasks=tasks,
-                    extra={
-                        "resume_key": key,
-                        "stage": nxt[0],
-                        "stage_step": nxt[1],
-                        "optimizer": None if done else opt.state_dict(),
-                        "global_step": global_step,
-                        "running_loss": [float(v) for v in running],
-                    },
-                )
-                _write_metrics(metrics_path, rows)
-            if must_stop:
-                stopped = True
-                break
-        if stopped:
-            break
-    bar.close()
-    if writer is not None:
-        writer.close()
-    elapsed = time.perf_counter() - t0
-    final = out / "policy.pt"
-    if not stopped:
-        checkpoint.save(
-            final,
-            model=model,
-            policy_cfg=policy_cfg,
-            train_cfg=train_cfg,
-            stats=stats,
-            encoder_identity=identity,
-            embodiment=embodiment.value,
-            tasks=tasks,
-            extra={"global_step": global_step, "final_loss": final_loss},
-        )
-        _write_metrics(metrics_path, rows)
-        write_report(out, rows, train_cfg)
-    return TrainResult(
-        final if not stopped else last,
-        final_loss,
-        steps_done / elapsed if elapsed > 0 else 0.0,
-        resumed_from,
+    prog.bar.set_postfix(stage=name, loss=f"{mean:.4f}")
+    if prog.writer is not None:
+        prog.writer.add_scalar(f"loss/{name}", mean, prog.global_step)
+    prog.final_loss[name] = mean
+
+
+def _save_last(
+    run: _Run,
+    model: TrajectoryPolicy,
+    opt: torch.optim.Optimizer | None,
+    nxt: tuple[int, int],
+    running: list[float],
+    prog: _Progress,
+) -> None:
+    """Write `last.pt` (the model, Adam's state unless the stage is done (`opt` None), where to
+    resume: `nxt` = (stage, step), the losses not yet logged) and metrics.csv."""
+    checkpoint.save(
+        run.last,
+        model=model,
+        policy_cfg=run.policy_cfg,
+        train_cfg=run.train_cfg,
+        stats=run.data.stats,
+        encoder_identity=run.identity,
+        embodiment=run.data.embodiment.value,
+        tasks=run.data.tasks,
+        extra={
+            "resume_key": run.key,
+            "stage": nxt[0],
+            "stage_step": nxt[1],
+            "optimizer": None if opt is None else opt.state_dict(),
+            "global_step": prog.global_step,
+            "running_loss": [float(v) for v in running],
+        },
     )
+    _write_metrics(run.metrics_path, prog.rows)
+
+
+def _save_final(run: _Run, model: TrajectoryPolicy, prog: _Progress, final: Path) -> None:
+    """Write the finished policy to `final`, then metrics.csv and the report."""
+    checkpoint.save(
+        final,
+        model=model,
+        policy_cfg=run.policy_cfg,
+        train_cfg=run.train_cfg,
+        stats=run.data.stats,
+        encoder_identity=run.identity,
+        embodiment=run.data.embodiment.value,
+        tasks=run.data.tasks,
+        extra={"global_step": prog.global_step, "final_loss": prog.final_loss},
+    )
+    _write_metrics(run.metrics_path, prog.rows)
+    write_report(run.out, prog.rows, run.train_cfg)
 
 
 def _step(

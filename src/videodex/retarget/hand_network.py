@@ -69,7 +69,12 @@ class Gradient(enum.StrEnum):
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
+class HandNetTrainConfig:
+    """Training of the distilled hand network (the policy's is `videodex.policy.config.
+    TrainConfig`): Adam steps and batch (hands per step), the corpus (prior hands, pinch share,
+    repeats of each real frame), how dE/dq is taken, the seed. Checkpoints keep its fields as
+    "train_config", not its class name."""
+
     steps: int = 15000
     batch: int = 2048
     lr: float = 2e-3
@@ -131,7 +136,7 @@ class HandNetwork(nn.Module):
 
 
 def build_corpus(
-    cfg: TrainConfig, real_keypoints: np.ndarray | None = None
+    cfg: HandNetTrainConfig, real_keypoints: np.ndarray | None = None
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """(N, 21, 3) canonical training hands and a description of where they came from.
 
@@ -151,7 +156,7 @@ def build_corpus(
 def train(
     corpus: np.ndarray,
     energy: hand_energy.EnergyConfig | None = None,
-    cfg: TrainConfig | None = None,
+    cfg: HandNetTrainConfig | None = None,
     net_cfg: NetworkConfig | None = None,
     log: Callable[[str], None] | None = None,
     threads: int | None = 1,
@@ -160,14 +165,14 @@ def train(
     the loss (mean energy, m^2) every 100 steps. threads: torch threads while training."""
     with torch_threads(threads):
         return _train(
-            corpus, energy or hand_energy.EnergyConfig(), cfg or TrainConfig(), net_cfg, log
+            corpus, energy or hand_energy.EnergyConfig(), cfg or HandNetTrainConfig(), net_cfg, log
         )
 
 
 def _train(
     corpus: np.ndarray,
     energy: hand_energy.EnergyConfig,
-    cfg: TrainConfig,
+    cfg: HandNetTrainConfig,
     net_cfg: NetworkConfig | None,
     log: Callable[[str], None] | None,
 ) -> tuple[HandNetwork, list[float]]:
@@ -249,7 +254,7 @@ def save(
     path: str | Path,
     net: HandNetwork,
     energy: hand_energy.EnergyConfig,
-    cfg: TrainConfig,
+    cfg: HandNetTrainConfig,
     corpus_info: dict[str, Any],
 ) -> Path:
     """Atomically write a checkpoint (plain types + tensors only)."""
@@ -299,10 +304,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", type=Path, default=DEFAULT_CHECKPOINT)
     p.add_argument("--real-keypoints", type=Path, help="(T, 21, 3) .npy of real detections")
     p.add_argument("--real-frames", type=int, default=300, help="use only the first N frames")
-    p.add_argument("--steps", type=int, default=TrainConfig.steps)
-    p.add_argument("--n-prior", type=int, default=TrainConfig.n_prior)
+    p.add_argument("--steps", type=int, default=HandNetTrainConfig.steps)
+    p.add_argument("--n-prior", type=int, default=HandNetTrainConfig.n_prior)
     args = p.parse_args(argv)
-    cfg = TrainConfig(steps=args.steps, n_prior=args.n_prior)
+    cfg = HandNetTrainConfig(steps=args.steps, n_prior=args.n_prior)
     real = None
     if args.real_keypoints is not None:
         real = np.load(args.real_keypoints)[: args.real_frames]

@@ -4,9 +4,10 @@
 
 1. clips: the task's segments of an EPIC-100 CSV (`video.tasks`), sorted by clip id, the first
    `limit` of them; each clip's video is looked up under `videos_dir` (`video.lookup`).
-2. per clip, `pipeline_clip.process_clip` (decode -> detect -> wrist -> hand -> Trajectory)
-   in a local process pool (`engine="local"`, `workers` processes; 1 = in this process), or
-   as Ray tasks (`engine="ray"`: the same function; needs the `ray` package).
+2. per clip, `pipeline_clip.process_clip` (decode -> detect -> wrist -> hand -> Trajectory),
+   mapped by `videodex.engine`: local processes (`engine="local"`, `workers` of them, None =
+   one per core, 1 = in this process) or Ray tasks (`engine="ray"`, at most `workers` at once;
+   needs the `ray` package).
 3. results go to `data.store.TrajectoryStore` in `out_dataset`, episode id = clip id. The
    store publishes shards atomically; a clip's line in `retarget_log.jsonl` (status, reason,
    message, per-stage stats) is written only once its episode is published (failures at once).
@@ -15,7 +16,7 @@ Resumable and crash-safe: a rerun skips clips whose episode is stored, and clips
 failed (unless `retry_failed`); a job killed at any moment leaves whole episodes only, so a
 rerun completes it to the same dataset an uninterrupted run gives. Finished clips are published
 every `flush_every` clips or `flush_seconds`; SIGTERM / SIGINT stop the workers, publish what
-finished and exit with 143 / 130 (`parallel_guard`); pool workers die with the job, kill -9
+finished and exit with 143 / 130 (`videodex.engine`); pool workers die with the job, kill -9
 included. A clip's numbers do not depend on the engine or the worker count (`process_clip` runs
 each clip on one BLAS / torch / OpenCV thread). The resolved settings are saved in
 `retarget_config.json`; a rerun with other settings is refused. One bad clip never stops the
@@ -24,31 +25,29 @@ job; at the end a report (`report.md` + `report.png`) is written.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
-import enum
 import json
 import math
-import multiprocessing
 import os
 import time
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from videodex.data.atomic import environment
 from videodex.data.store import DatasetError, TrajectoryStore
 from videodex.data.trajectory import Embodiment, Task
-from videodex.engine import init_ray
-from videodex.geometry.gravity import GravityMethod
-from videodex.parallel_guard import (
+from videodex.engine import (
+    Engine,
+    EngineError,
     JobInterrupted,
-    die_with_parent,
+    Outcome,
+    check_engine,
     interrupted_message,
-    stop_executor,
+    run_map,
     stop_on_signals,
 )
+from videodex.geometry.gravity import GravityMethod
 from videodex.retarget.pipeline_clip import (
     ClipPipelineConfig,
     ClipResult,
@@ -62,13 +61,6 @@ from videodex.video.tasks import TaskMapping, load_task_clips
 
 LOG_FILE = "retarget_log.jsonl"
 CONFIG_FILE = "retarget_config.json"
-
-
-class Engine(enum.StrEnum):
-    """Where the per-clip function runs."""
-
-    LOCAL = "local"  # a pool of local processes (the embedded default)
-    RAY = "ray"  # Ray tasks (a cluster, or a local Ray instance)
 
 
 class JobError(RuntimeError):
@@ -139,74 +131,14 @@ def _append_log(dataset: Path, entries: Iterable[dict[str, Any]]) -> None:
         os.fsync(f.fileno())
 
 
-# ----------------------------------------------------------------------------- engines
-def _init_worker(parent_pid: int) -> None:
-    """Die with the job; one thread per library: the pool, not BLAS, uses the cores."""
-    die_with_parent(parent_pid)
-    import cv2
-    import torch
-
-    torch.set_num_threads(1)
-    cv2.setNumThreads(1)
+# --------------------------------------------------------------------------------- clips
+def _clip_name(clip: Clip) -> str:
+    return f"clip {clip.clip_id}"
 
 
-def _local(clips: list[Clip], cfg: ClipPipelineConfig, workers: int) -> Iterator[ClipResult]:
-    """Results in completion order; closing the generator early ends the workers at once."""
-    if workers <= 1:  # in this process (process_clip pins its threads: the pool's numbers)
-        for c in clips:
-            yield process_clip(c, cfg)
-        return
-    # spawn: MediaPipe's and torch's threads do not survive fork (a script calling this with
-    # workers > 1 needs the usual `if __name__ == "__main__":` guard)
-    ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                  initargs=(os.getpid(),))  # fmt: skip
-    finished = False
-    try:
-        with environment(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1"):  # the first submits spawn
-            futures = {pool.submit(process_clip, c, cfg): c for c in clips}
-        for fut in cf.as_completed(futures):
-            try:
-                res = fut.result()
-            except Exception as e:  # a worker that died (out of memory, segfault)
-                c = futures[fut]
-                res = ClipResult(c.clip_id, ClipStatus.FAILED, FailReason.INTERNAL_ERROR,
-                                 f"clip {c.clip_id}: worker failed ({type(e).__name__}: {e})")  # fmt: skip
-            yield res
-        finished = True
-    finally:
-        if finished:
-            pool.shutdown(wait=True)
-        else:  # interrupted (a signal, an error while storing): no clip is worth waiting for
-            stop_executor(pool)
-
-
-def _require_ray():
-    try:
-        import ray
-    except ImportError as e:
-        raise JobError(
-            "engine 'ray' needs the `ray` package, which is not installed in this environment "
-            "(pip install 'ray[default]'); the same job runs here with engine='local'"
-        ) from e
-    return ray
-
-
-def _ray(clips: list[Clip], cfg: ClipPipelineConfig, workers: int) -> Iterator[ClipResult]:
-    """The same per-clip function as Ray tasks (RAY_ADDRESS picks a cluster, else local)."""
-    _require_ray()
-    ray = init_ray(None, workers or None)
-    task = ray.remote(num_cpus=1)(process_clip)
-    cfg_ref = ray.put(cfg)
-    pending = {task.remote(c, cfg_ref): c for c in clips}
-    while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
-        c = pending.pop(done[0])
-        try:
-            yield ray.get(done[0])
-        except Exception as e:  # a task that died
-            yield ClipResult(c.clip_id, ClipStatus.FAILED, FailReason.INTERNAL_ERROR,
-                             f"clip {c.clip_id}: ray task failed ({type(e).__name__}: {e})")  # fmt: skip
+def _failed_clip(out: Outcome) -> ClipResult:
+    """The result of a clip whose worker died (out of memory, segfault) or task was lost."""
+    return ClipResult(out.item.clip_id, ClipStatus.FAILED, FailReason.INTERNAL_ERROR, out.reason)
 
 
 # --------------------------------------------------------------------------------- job
@@ -278,7 +210,7 @@ def retarget(
 ) -> JobSummary:
     """Retarget the `task` clips of `annotations` found under `videos_dir` into `out_dataset`
     (see module docstring). robot / gravity override `config`'s; workers: processes (None:
-    all cores); limit: at most this many clips (the first by id); flush_every / flush_seconds:
+    one per core), for ray the tasks at once (None: no limit); limit: at most this many clips (the first by id); flush_every / flush_seconds:
     publish finished clips after that many clips or seconds. Returns the job's counts; raises
     `JobInterrupted` (exit 143 / 130) on SIGTERM / SIGINT, after publishing what finished."""
     if flush_every < 1 or not flush_seconds > 0:
@@ -286,13 +218,15 @@ def retarget(
                        f"flush_seconds (--checkpoint-seconds) > 0, got {flush_every}, "
                        f"{flush_seconds}")  # fmt: skip
     t_start = time.perf_counter()
-    engine, task = Engine(engine), Task(task)
-    if engine is Engine.RAY:
-        _require_ray()
+    try:
+        engine = check_engine(engine)  # ray without the package: refused before any work
+    except EngineError as e:
+        raise JobError(str(e)) from None
+    task = Task(task)
     cfg = config or ClipPipelineConfig()
     cfg = dataclasses.replace(cfg, robot=Embodiment(robot),
                               gravity=GravityMethod(gravity) if gravity else cfg.gravity)  # fmt: skip
-    workers = (os.cpu_count() or 1) if workers is None else max(1, int(workers))
+    workers = None if workers is None else max(1, int(workers))
     out = Path(out_dataset)
     clips = select_clips(videos_dir, annotations, task, limit, mapping=mapping,
                          min_duration=min_duration, max_duration=max_duration)  # fmt: skip
@@ -326,9 +260,13 @@ def retarget(
     bar = tqdm(total=len(todo), unit="clip", desc=f"retarget {task.value}", disable=not progress)
     stopped: JobInterrupted | None = None
     with stop_on_signals():
-        results = _ray(todo, cfg, workers) if engine is Engine.RAY else _local(todo, cfg, workers)
+        # in this process (process_clip pins its threads: the pool's numbers), a process pool or
+        # Ray tasks; as the clips finish
+        results = run_map(process_clip, todo, cfg, workers=workers, engine=engine,
+                          name=_clip_name)  # fmt: skip
         try:
-            for res in results:
+            for outcome in results:
+                res = outcome.value if outcome.ok else _failed_clip(outcome)
                 frames += int(res.stats.get("n_frames", 0))
                 if res.ok:
                     try:

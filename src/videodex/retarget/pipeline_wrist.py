@@ -40,9 +40,8 @@ from videodex.geometry.se3 import pose_inverse
 from videodex.perception.keypoints import HandTrack
 from videodex.retarget.wrist import WristRetargetError, map_points_in_action_frame
 from videodex.retarget.wrist_calibration import resolve_intrinsics
+from videodex.video.clips import DEPTH_SUFFIX
 from videodex.video.decode import ClipFrames
-
-DEPTH_SUFFIX = ".depth.npz"
 
 
 class CameraMotion(enum.StrEnum):

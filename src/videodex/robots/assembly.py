@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 
 from videodex.data.trajectory import Embodiment
+from videodex.geometry.so3 import QuatMethod, matrix_to_quat
 from videodex.robots.gripper import MAX_GAP as GRIPPER_MAX_GAP
 from videodex.robots.gripper import add_gripper
 from videodex.robots.leap_hand import LOWER as LEAP_LOWER
@@ -71,12 +72,6 @@ HOME_SEED = {
 def home_wrist(embodiment: Embodiment | str) -> np.ndarray:
     """(6,) the default start wrist of `embodiment` (position m + rotation vector rad)."""
     return HOME_WRIST[Embodiment(embodiment)].copy()
-
-
-def _quat(mat: np.ndarray) -> list[float]:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat, dtype=np.float64).ravel())
-    return q.tolist()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,10 +143,12 @@ def add_robot(spec: mujoco.MjSpec, embodiment: Embodiment | str) -> RobotNames:
             rgba=[0.2, 0.2, 0.22, 1],
         )
         pos = np.array([0.0, 0.0, LEAP_MOUNT_OFFSET]) - _R_FLANGE_LEAP @ _LEAP_BACK
-        hand = add_leap_hand(flange, "leap_", pos=tuple(pos), quat=tuple(_quat(_R_FLANGE_LEAP)))
+        quat = matrix_to_quat(_R_FLANGE_LEAP, QuatMethod.SHEPPERD)
+        hand = add_leap_hand(flange, "leap_", pos=tuple(pos), quat=tuple(quat.tolist()))
         base = spec.body(hand.base)
         # wrist axes in the LEAP base frame: x_w = z_L, y_w = -y_L, z_w = x_L (= R_FLANGE_LEAP^T)
-        base.add_site(name="wrist", quat=_quat(_R_FLANGE_LEAP.T), size=[0.005, 0, 0])
+        wrist_quat = matrix_to_quat(_R_FLANGE_LEAP.T, QuatMethod.SHEPPERD).tolist()
+        base.add_site(name="wrist", quat=wrist_quat, size=[0.005, 0, 0])
         _set_gravcomp(base)
         return RobotNames(
             emb,

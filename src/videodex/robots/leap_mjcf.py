@@ -29,7 +29,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from videodex.geometry.so3 import rpy_to_matrix
+from videodex.geometry.so3 import QuatMethod, matrix_to_quat, rpy_to_matrix
 from videodex.robots import leap_urdf
 from videodex.robots.leap_hand import FINGERS, TIP_LINKS, HandSide
 
@@ -90,12 +90,6 @@ class LeapHandNames:
         return np.array([model.joint(j).dofadr[0] for j in self.joints], dtype=np.int64)
 
 
-def _quat(mat: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat, dtype=np.float64).ravel())
-    return q
-
-
 class _Frames:
     """Maps URDF (xyz, rpy) to MuJoCo (pos, quat), mirrored across x-z for the left hand."""
 
@@ -106,7 +100,7 @@ class _Frames:
         return self.s @ np.asarray(xyz, dtype=np.float64)
 
     def quat(self, rpy: tuple[float, float, float]) -> np.ndarray:
-        return _quat(self.s @ rpy_to_matrix(rpy) @ self.s)
+        return matrix_to_quat(self.s @ rpy_to_matrix(rpy) @ self.s, QuatMethod.SHEPPERD)
 
     def axis(self, axis: tuple[float, float, float]) -> np.ndarray:
         # a rotation axis is a pseudo-vector: mirrored it also flips, so q keeps its meaning

@@ -47,7 +47,14 @@ from videodex.robots.cameras import PolicyCamera
 from videodex.robots.ik import pose_to_wrist, wrist_to_pose
 from videodex.robots.joint_plan import clamp_actions
 from videodex.sim import perturb as pt
-from videodex.sim.evaluate import EVAL_SEED, VIDEO_SIZE, EpisodeOutcome, EvalResult
+from videodex.sim.evaluate import (
+    EVAL_SEED,
+    VIDEO_SIZE,
+    EpisodeOutcome,
+    EvalResult,
+    episode_rates,
+    run_config,
+)
 from videodex.sim.execute import ExecConfig
 from videodex.sim.objects import Split
 from videodex.sim.scene import IMAGE_SIZE, OVERVIEW_CAMERA, POLICY_CAMERA, camera_pose_name
@@ -332,11 +339,7 @@ def evaluate_closed_loop(
     per_cpu = sum(o.cpu_seconds for o in outcomes)
     timing.update(
         {
-            "total_s": t3 - t0,
-            "workers": 1,
-            "episodes_per_min": 60 * n / max(t3 - t0, 1e-9),
-            "episodes_per_min_per_core": 60 * n / max(per_core, 1e-9),
-            "episodes_per_min_per_cpu": 60 * n / max(per_cpu, 1e-9),
+            **episode_rates(outcomes, t3 - t0, 1),
             "policy_calls": calls,
             "policy_calls_per_episode": calls / n,
             "predict_s_per_episode": timing["predict_s"] / n,
@@ -353,13 +356,7 @@ def evaluate_closed_loop(
         predictor=name or type(predictor).__name__,
         outcomes=outcomes,
         timing=timing,
-        config={
-            "duration_s": config.duration or impl.duration,
-            "settle_s": impl.settle if config.settle is None else config.settle,
-            "image_size": image_size,
-            "camera": camera,
-            "engine": "lockstep",
-        },
+        config=run_config(impl, config, image_size, camera, "lockstep"),
         closed_loop={
             "replan": replan.to_dict(),
             "perturbation": None if perturb is None else perturb.to_dict(),

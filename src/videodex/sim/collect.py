@@ -11,6 +11,8 @@ the store, or after `max_attempts` tries.
 Resumable: an episode whose id is already stored is skipped, and the ids of dropped episodes are
 kept in `DATASET/sim_collect.json` (written atomically), so a rerun neither repeats nor recounts
 them. Several collections may write one dataset at once (the store merges under its lock).
+The experts run in this process, in `workers` local processes or as Ray tasks (`engine`, see
+`videodex.engine`), in batches stored in episode order: the demos kept do not depend on either.
 Pool workers die with this process; SIGTERM / SIGINT end them, store the finished episodes and
 exit 143 / 130.
 """
@@ -30,9 +32,11 @@ import numpy as np
 
 from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import Embodiment, Source, Task, Trajectory
-from videodex.parallel_guard import (
+from videodex.engine import (
+    Engine,
+    EngineError,
     JobInterrupted,
-    die_with_parent,
+    Workers,
     interrupted_message,
     stop_on_signals,
 )
@@ -150,8 +154,7 @@ def _write_log(path: Path, log: dict[str, list[str]]) -> None:
 _WORKER_CACHE: dict = {}  # per process: (task, variant, embodiment) -> SimEnv
 
 
-def _worker(args: tuple[Episode, int, ExecConfig, str]) -> Demo:
-    episode, size, config, camera = args
+def _worker(episode: Episode, size: int, config: ExecConfig, camera: str) -> Demo:
     return run_expert(episode, size, config, _WORKER_CACHE, camera)
 
 
@@ -167,6 +170,7 @@ def collect(
     config: ExecConfig = ExecConfig(),
     max_attempts: int | None = None,
     workers: int = 1,
+    engine: Engine | str = Engine.LOCAL,
     progress: Callable[[int, int], None] | None = None,
     camera: str = POLICY_CAMERA,
 ) -> CollectResult:
@@ -174,9 +178,14 @@ def collect(
 
     out_dataset: a TrajectoryStore folder (created if needed; its embodiment and image size must
     match). max_attempts: tries per call (default 3 n). progress(kept, n) is called after each
-    episode. workers > 1 runs the experts in that many processes. camera: the policy camera
-    of the stored first images (`videodex.robots.cameras.PolicyCamera`).
+    episode. workers > 1 runs the experts in that many processes (engine "local"), or at most
+    that many Ray tasks at once (engine "ray"). camera: the policy camera of the stored first
+    images (`videodex.robots.cameras.PolicyCamera`).
     """
+    try:
+        pool = Workers(workers, engine)  # ray without the package: refused before any work
+    except EngineError as e:
+        raise SimError(str(e)) from None
     impl = get_task(task)
     split, emb = Split(objects), Embodiment(embodiment)
     camera = camera_pose_name(camera)
@@ -206,11 +215,6 @@ def collect(
                 out.append(ep)
         return out
 
-    pool = None
-    if workers > 1:
-        import multiprocessing as mp
-
-        pool = mp.get_context("spawn").Pool(workers, die_with_parent, (os.getpid(),))
     finished = False
     try:
         with stop_on_signals(), store:
@@ -218,9 +222,8 @@ def collect(
                 batch = next_episodes(min(max(workers, 1) * 2, max_attempts - attempted))
                 if not batch:
                     break
-                jobs = [(ep, image_size, config, camera) for ep in batch]
-                results = pool.map(_worker, jobs) if pool else [_worker(j) for j in jobs]
-                for demo in results:
+                for out in pool.map(_worker, batch, image_size, config, camera, ordered=True):
+                    demo = out.get()  # an expert that raised stops the collection
                     attempted += 1
                     if demo.trajectory is None:
                         failed.add(demo.episode.episode_id)
@@ -241,13 +244,8 @@ def collect(
             f"sim collect {impl.task.value}", e, f"{kept} of {n} demos kept in {root}"
         )
         raise
-    finally:
-        if pool is not None:
-            if finished:
-                pool.close()
-            else:  # a signal or an error: the episodes in flight are not worth waiting for
-                pool.terminate()
-            pool.join()
+    finally:  # a signal or an error: the episodes in flight are not worth waiting for
+        pool.close(abort=not finished)
     return CollectResult(
         task=impl.task,
         embodiment=emb,

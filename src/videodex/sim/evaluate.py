@@ -5,7 +5,9 @@ The policies are open-loop, so an evaluation is three phases:
    comparisons) and render its first image, in this process;
 2. one `predictor.predict_batch(images, states)` call for the whole batch;
 3. execute the trajectories, in `workers` local processes (`engine="local"`) or as Ray tasks
-   (`engine="ray"`), through the same per-episode function `run_episode`.
+   (`engine="ray"`, at most `workers` at once), through the same per-episode function
+   `run_episode` (`videodex.engine`: one BLAS thread per worker, workers that die with this
+   process; an episode that raises stops the evaluation).
 
 The result holds the success rate with a Wilson 95 % interval, a per-object breakdown, the task
 metrics of every episode, a few rollout videos (mp4, `overview` camera) and timings; `write`
@@ -16,8 +18,8 @@ This module never imports a policy: a predictor is anything with `predict_batch`
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import importlib.util
 import json
 import os
 import time
@@ -30,6 +32,7 @@ import numpy as np
 from videodex.data.metrics import wilson_interval
 from videodex.data.predictor import Predictor
 from videodex.data.trajectory import N_STEPS, Embodiment, Task
+from videodex.engine import Engine, EngineError, check_engine, run_map
 from videodex.sim.execute import ExecConfig
 from videodex.sim.objects import Split
 from videodex.sim.scene import IMAGE_SIZE, OVERVIEW_CAMERA, POLICY_CAMERA, camera_pose_name
@@ -37,7 +40,6 @@ from videodex.sim.tasks import get_task, make_episodes
 from videodex.sim.tasks.base import Episode, SimError
 
 EVAL_SEED = 1000  # default evaluation seed; collection defaults to 0, so demos never repeat it
-ENGINES = ("local", "ray")
 VIDEO_SIZE = (240, 320)  # (height, width) px of rollout videos
 
 
@@ -117,33 +119,12 @@ def run_episode(job: EpisodeJob) -> EpisodeOutcome:
     )
 
 
-def _run_local(jobs: list[EpisodeJob], workers: int) -> list[EpisodeOutcome]:
-    if workers <= 1 or len(jobs) <= 1:
-        return [run_episode(j) for j in jobs]
-    import multiprocessing as mp
-
-    from videodex.parallel_guard import die_with_parent
-
-    # spawn: no inherited GL contexts or torch thread pools; leaving the block (a signal, an
-    # error) terminates the workers, and they die with this process (kill -9 included)
-    with mp.get_context("spawn").Pool(min(workers, len(jobs)), die_with_parent,
-                                      (os.getpid(),)) as pool:  # fmt: skip
-        return pool.map(run_episode, jobs, chunksize=max(1, len(jobs) // (4 * workers)))
-
-
-def _run_ray(jobs: list[EpisodeJob], workers: int) -> list[EpisodeOutcome]:
-    if importlib.util.find_spec("ray") is None:
-        raise SimError(
-            "engine='ray' needs the `ray` package, which is not installed here "
-            "(pip install 'ray[default]'); use engine='local' (a process pool) instead"
-        )
-    from videodex.engine import init_ray
-
-    if not jobs:
-        return []
-    ray = init_ray(None, max(1, workers))  # a cluster the caller connected to is used as it is
-    remote = ray.remote(run_episode)
-    return ray.get([remote.remote(j) for j in jobs])
+def _execute(jobs: list[EpisodeJob], workers: int, engine: Engine) -> list[EpisodeOutcome]:
+    """Phase 3: `run_episode` of every job, in the jobs' order (`videodex.engine`); the first
+    episode that raises is raised again."""
+    with contextlib.closing(run_map(run_episode, jobs, workers=workers, engine=engine,
+                                    ordered=True)) as outcomes:  # fmt: skip
+        return [o.get() for o in outcomes]
 
 
 @dataclasses.dataclass
@@ -229,6 +210,34 @@ def _atomic_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def episode_rates(outcomes: list[EpisodeOutcome], total_s: float, workers: int) -> dict[str, float]:
+    """The throughput part of an evaluation's timing: total_s (wall, s), workers, and episodes
+    per minute of wall time, of the seconds the episodes took (per core) and of their CPU time
+    (per cpu: what one free core would do on a shared machine)."""
+    n = len(outcomes)
+    per_core = sum(o.seconds for o in outcomes)
+    per_cpu = sum(o.cpu_seconds for o in outcomes)
+    return {
+        "total_s": total_s,
+        "workers": workers,
+        "episodes_per_min": 60 * n / max(total_s, 1e-9),
+        "episodes_per_min_per_core": 60 * n / max(per_core, 1e-9),
+        "episodes_per_min_per_cpu": 60 * n / max(per_cpu, 1e-9),
+    }
+
+
+def run_config(impl, config: ExecConfig, image_size: int, camera: str, engine: str) -> dict:
+    """The settings an evaluation reports: the task's duration and settle time as run (s), the
+    first images' size (px) and camera, and where the episodes ran."""
+    return {
+        "duration_s": config.duration or impl.duration,
+        "settle_s": impl.settle if config.settle is None else config.settle,
+        "image_size": image_size,
+        "camera": camera,
+        "engine": engine,
+    }
+
+
 def first_observations(
     episodes: list[Episode], image_size: int = IMAGE_SIZE, camera: str = POLICY_CAMERA
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -259,7 +268,7 @@ def evaluate(
     seed: int = EVAL_SEED,
     *,
     embodiment: Embodiment | str = Embodiment.LEAP,
-    engine: str = "local",
+    engine: Engine | str = Engine.LOCAL,
     out_dir: str | Path | None = None,
     videos: int = 3,
     config: ExecConfig = ExecConfig(),
@@ -276,12 +285,12 @@ def evaluate(
     """
     impl = get_task(task)
     split, emb = Split(split), Embodiment(embodiment)
-    if engine not in ENGINES:
-        raise SimError(f"engine must be one of {ENGINES}, got {engine!r}")
+    try:
+        engine = check_engine(engine)  # ray without the package: refused before any work
+    except EngineError as e:
+        raise SimError(str(e)) from None
     if episodes < 1:
         raise SimError(f"episodes must be >= 1, got {episodes}")
-    if engine == "ray" and importlib.util.find_spec("ray") is None:
-        _run_ray([], workers)  # raises the clear error before any work is done
     say = progress or (lambda _msg: None)
     t0 = time.perf_counter()
     eps = make_episodes(impl.task, split, emb, episodes, seed)
@@ -309,11 +318,9 @@ def evaluate(
         )
         for i, ep in enumerate(eps)
     ]
-    outcomes = _run_ray(jobs, workers) if engine == "ray" else _run_local(jobs, workers)
+    outcomes = _execute(jobs, workers, engine)
     t3 = time.perf_counter()
     say(f"executed {len(eps)} episodes on {max(1, workers)} worker(s) ({t3 - t2:.1f} s)")
-    per_core = sum(o.seconds for o in outcomes)
-    per_cpu = sum(o.cpu_seconds for o in outcomes)
     result = EvalResult(
         task=impl.task,
         split=split,
@@ -325,20 +332,9 @@ def evaluate(
             "reset_render_s": t1 - t0,
             "predict_s": t2 - t1,
             "execute_s": t3 - t2,
-            "total_s": t3 - t0,
-            "workers": max(1, workers),
-            "episodes_per_min": 60 * len(eps) / max(t3 - t0, 1e-9),
-            "episodes_per_min_per_core": 60 * len(eps) / max(per_core, 1e-9),
-            # per second of worker CPU time: what one free core would do on a shared machine
-            "episodes_per_min_per_cpu": 60 * len(eps) / max(per_cpu, 1e-9),
+            **episode_rates(outcomes, t3 - t0, max(1, workers)),
         },
-        config={
-            "duration_s": config.duration or impl.duration,
-            "settle_s": impl.settle if config.settle is None else config.settle,
-            "image_size": image_size,
-            "camera": camera,
-            "engine": engine,
-        },
+        config=run_config(impl, config, image_size, camera, engine.value),
     )
     if out_dir is not None:
         result.write(out_dir)

@@ -1,4 +1,5 @@
-"""Offscreen rendering (MuJoCo's renderer; set MUJOCO_GL=egl on a headless machine).
+"""Offscreen rendering (MuJoCo's renderer). On a headless machine MUJOCO_GL=egl must be set
+before mujoco is imported: the entry points do it (`videodex.gl.default_offscreen`).
 
 `Cameras` keeps one `mujoco.Renderer` per image size for a model, so rendering the policy's first
 image and recording video frames do not re-create GL contexts. Images are (H, W, 3) uint8 RGB.
@@ -6,7 +7,6 @@ image and recording video frames do not re-create GL contexts. Images are (H, W,
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import mujoco
@@ -15,17 +15,10 @@ import numpy as np
 from videodex.sim.scene import IMAGE_SIZE, POLICY_CAMERA
 
 
-def _default_gl() -> None:
-    # Headless machines have no X display: EGL (GPU or software) is the sensible default.
-    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-        os.environ["MUJOCO_GL"] = "egl"
-
-
 class Cameras:
     """Renderers of one model, keyed by (height, width). Call `close()` (or use `with`)."""
 
     def __init__(self, model: mujoco.MjModel) -> None:
-        _default_gl()
         self.model = model
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
 

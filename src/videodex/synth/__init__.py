@@ -6,13 +6,14 @@ EPIC-KITCHENS-layout folder that `videodex retarget --detector synthetic` reads 
 (see `videodex.synth.corpus` for the layout and ground truth).
 """
 
-import os
+from videodex.gl import default_offscreen
 
-# Offscreen rendering on a headless machine: MuJoCo picks its GL backend when first imported.
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
+# Offscreen rendering on a headless machine, for library users too: MuJoCo picks its GL backend
+# when first imported, so before the renderer's modules load (the corpus's spawned render
+# workers inherit the choice).
+default_offscreen()
 
-from videodex.synth.config import SYNTH_TASKS, ImuConfig, SynthConfig
+from videodex.synth.config import SYNTH_TASKS, ImuConfig, SynthConfig  # noqa: E402
 
 _CORPUS = ("CorpusSummary", "SynthError", "load_ground_truth", "render_corpus")
 

@@ -24,45 +24,47 @@ Clip i of a task is drawn from seed (seed, task, i): the same call gives the sam
 a killed run resumes where it stopped (clips whose gt.npz exists are skipped). A rerun with the
 same settings adds clips (`n_clips` beyond those there) and never drops rows from the CSVs: they
 list every finished clip of the folder. A corpus saved before the seed was stored resumes when
-its clips' own seeds (in gt.npz meta) agree. Pool workers die with the job; SIGTERM / SIGINT
-stop them, write the CSVs of the finished clips and exit 143 / 130.
+its clips' own seeds (in gt.npz meta) agree. The clips render in this process, in `workers`
+local processes or as Ray tasks writing into OUT (`engine`, `videodex.engine`; a cluster needs
+OUT on storage every node sees). Pool workers die with the job; SIGTERM / SIGINT stop them,
+write the CSVs of the finished clips and exit 143 / 130.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import contextlib
 import dataclasses
 import json
-import multiprocessing
 import os
 import time
 import uuid
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from videodex.data.atomic import atomic_write_json, atomic_write_text, environment
+from videodex.data.atomic import atomic_write_json, atomic_write_text
 from videodex.data.trajectory import Task
+from videodex.engine import (
+    Engine,
+    EngineError,
+    JobInterrupted,
+    check_engine,
+    interrupted_message,
+    run_map,
+    stop_on_signals,
+)
 from videodex.errors import VideodexError
 from videodex.geometry.frames import A_FROM_CAMERA as _A
 from videodex.geometry.frames import pitch_roll_from_up
-from videodex.parallel_guard import (
-    JobInterrupted,
-    die_with_parent,
-    interrupted_message,
-    stop_executor,
-    stop_on_signals,
-)
 from videodex.perception import synthetic
-from videodex.retarget.pipeline_wrist import DEPTH_SUFFIX
 from videodex.synth.clip import RenderedClip, render_clip
 from videodex.synth.config import SYNTH_TASKS, SynthConfig
-from videodex.synth.epic_csv import HEADER, segment_row
+from videodex.synth.epic_csv import segment_row
 from videodex.synth.imu import gpmf_payloads
 from videodex.synth.mp4 import write_mp4
+from videodex.video.clips import DEPTH_SUFFIX
+from videodex.video.epic import SEGMENT_HEADER as HEADER
 
 CONFIG_FILE = "synth_config.json"
 ANNOTATIONS = "EPIC_100_synth.csv"
@@ -211,6 +213,11 @@ def render_one(task: str, index: int, seed: int, out: str, config_dict: dict[str
     return vid, n, time.perf_counter() - t0
 
 
+def _render(index: int, task: str, seed: int, out: str, config_dict: dict[str, Any]) -> int:
+    """render_one of clip `index` (a map's item); returns its frames."""
+    return render_one(task, index, seed, out, config_dict)[1]
+
+
 def _row_of(gt: Path) -> str:
     with np.load(gt, allow_pickle=False) as z:
         return json.loads(str(z["meta"]))["row"]
@@ -298,10 +305,16 @@ def render_corpus(
     config: SynthConfig | None = None,
     *,
     workers: int = 1,
+    engine: Engine | str = Engine.LOCAL,
     progress: bool = True,
 ) -> CorpusSummary:
     """Render `n_clips` clips of `task` into `out_dir` (see module docstring); resumes.
-    workers: processes (1: in this process). Prints nothing; the CLI prints the rate."""
+    workers: processes (1: in this process), for engine "ray" the tasks at once. Prints
+    nothing; the CLI prints the rate."""
+    try:
+        engine = check_engine(engine)  # ray without the package: refused before any work
+    except EngineError as e:
+        raise SynthError(str(e)) from None
     task = Task(task)
     if task not in SYNTH_TASKS:
         raise SynthError(
@@ -318,20 +331,15 @@ def render_corpus(
 
     frames = 0
     bar = tqdm(total=len(todo), unit="clip", desc=f"synth {task.value}", disable=not progress)
-    args = [(task.value, i, int(seed), str(out), config.to_dict()) for i in todo]
+    rendered = run_map(_render, todo, task.value, int(seed), str(out), config.to_dict(),
+                       workers=workers, engine=engine)  # fmt: skip
     stopped: JobInterrupted | None = None
     with stop_on_signals():
         try:
-            if workers <= 1 or len(todo) <= 1:
-                for a in args:
-                    _, n, _ = render_one(*a)
-                    frames += n
+            with contextlib.closing(rendered):  # closing it early (a signal) ends the workers
+                for clip in rendered:
+                    frames += clip.get()  # a clip that raises stops the job
                     bar.update(1)
-            else:
-                with contextlib.closing(_render_pool(args, workers)) as rendered:
-                    for n in rendered:  # closing it early (a signal) ends the workers
-                        frames += n
-                        bar.update(1)
         except JobInterrupted as e:
             stopped = e
             raise
@@ -343,25 +351,6 @@ def render_corpus(
                                     f"{len(ids)} {task.value} clips in {out}")  # fmt: skip
     return CorpusSummary(out, ann, out / "videos", task, ids, len(todo), n_clips - len(todo),
                          frames, time.perf_counter() - t0)  # fmt: skip
-
-
-def _render_pool(args: list[tuple], workers: int) -> Iterator[int]:
-    """render_one over `args` in spawned workers that die with this process; yields frames."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    pool = cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=die_with_parent, initargs=(os.getpid(),))  # fmt: skip
-    finished = False
-    try:
-        with environment(OMP_NUM_THREADS="1", LP_NUM_THREADS="1"):  # the first submits spawn
-            futures = [pool.submit(render_one, *a) for a in args]
-        for fut in cf.as_completed(futures):
-            yield fut.result()[1]
-        finished = True
-    finally:
-        if finished:
-            pool.shutdown(wait=True)
-        else:
-            stop_executor(pool)
 
 
 def load_ground_truth(video: str | Path) -> dict[str, Any]:

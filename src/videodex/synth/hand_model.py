@@ -20,6 +20,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
+from videodex.geometry.so3 import QuatMethod, matrix_to_quat
 from videodex.synth.person import Person
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
@@ -69,12 +70,6 @@ def _frame(z: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     x = x_hint - (x_hint @ z) * z
     x /= np.linalg.norm(x)
     return np.stack([x, np.cross(z, x), z], axis=1)
-
-
-def _quat(R: np.ndarray) -> list[float]:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
-    return q.tolist()
 
 
 def _chain(parent, finger: str, lengths, radius: float, rgba, ranges, mirror: float, kp0: int):
@@ -129,14 +124,14 @@ def add_arm_and_hand(spec: mujoco.MjSpec, person: Person) -> HandNames:
         splay = -s * lat * 0.12  # fingers fan out slightly
         R = _frame(np.array([0.0, -np.sin(splay), np.cos(splay)]), np.array([1.0, 0, 0]))
         base = wrist.add_body(name=f"{HAND_GEOM_PREFIX}{finger}_0", pos=[0, s * lat * W, h * P],
-                              quat=_quat(R))  # fmt: skip
+                              quat=matrix_to_quat(R, QuatMethod.SHEPPERD).tolist())  # fmt: skip
         lengths = [frac * middle_len * p for p in _PHALANX]
         _chain(base, finger, lengths, r * rf, skin, RANGES["finger"], s, kp0)
     # thumb: CMC near the wrist on the thumb side, pointing forward-sideways in front of the palm
     d = np.array([0.35, s * 0.62, 0.70])
     R = _frame(d, np.array([0.6, -s * 0.8, 0.1]))
     base = wrist.add_body(name=f"{HAND_GEOM_PREFIX}thumb_0", pos=[0.3 * th, s * 0.30 * W, 0.16 * P],
-                          quat=_quat(R))  # fmt: skip
+                          quat=matrix_to_quat(R, QuatMethod.SHEPPERD).tolist())  # fmt: skip
     L = person.hand_length
     _chain(base, "thumb", [0.25 * L, 0.17 * L, 0.14 * L], r * 1.15, skin, RANGES["thumb"], s, 1)
     wrist.add_geom(name=f"{HAND_GEOM_PREFIX}thenar", type=mujoco.mjtGeom.mjGEOM_CAPSULE,

@@ -20,9 +20,9 @@ import dataclasses
 import struct
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from videodex.geometry.frames import A_FROM_CAMERA
+from videodex.geometry.so3 import QuatMethod, matrix_to_quat, quat_to_rotvec
 from videodex.synth.config import ImuConfig
 
 G_WORLD = np.array([0.0, 0.0, -9.81])
@@ -62,7 +62,7 @@ def specific_force_and_rate(times: np.ndarray, T_world_cam: np.ndarray) -> tuple
     f_cam = np.einsum("tji,tj->ti", R, f_world)
     rel = np.einsum("tji,tjk->tik", R[:-2], R[2:])  # R_{k-1}^T R_{k+1}
     w = np.empty_like(p)
-    w[1:-1] = Rotation.from_matrix(rel).as_rotvec() / (2 * dt)
+    w[1:-1] = quat_to_rotvec(matrix_to_quat(rel, QuatMethod.MARKLEY)) / (2 * dt)
     w[0], w[-1] = w[1], w[-2]
     return f_cam, w
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+
+from videodex.geometry.so3 import slerp
 
 
 def min_jerk(u: np.ndarray) -> np.ndarray:
@@ -51,10 +52,9 @@ class Keyframes:
         s = min_jerk(u)[:, None]
         pos = self.positions[seg] + s * (self.positions[seg + 1] - self.positions[seg])
         sc = self.scalars[seg] + s * (self.scalars[seg + 1] - self.scalars[seg])
-        rots = Rotation.from_matrix(self.rotations)
         # slerp on the min-jerk phase: map each sample to keyframe "time" seg + s
-        slerp = Slerp(np.arange(len(kt), dtype=float), rots)
-        R = slerp(np.clip(seg + s[:, 0], 0, len(kt) - 1)).as_matrix()
+        phase = np.clip(seg + s[:, 0], 0, len(kt) - 1)
+        R = slerp(np.arange(len(kt), dtype=float), self.rotations, phase)
         return pos, R, sc
 
 

@@ -2,13 +2,12 @@
 
 One OpenGL context per process is kept and reused for every model (creating a context costs
 ~0.3 s with software EGL; a model's `MjrContext` ~0.08 s), so a corpus of hundreds of small
-scenes does not pay for a context per clip. Shadows and reflections are off. Set
-MUJOCO_GL=egl on a headless machine (done here when unset and there is no display).
+scenes does not pay for a context per clip. Shadows and reflections are off. On a headless
+machine MUJOCO_GL=egl must be set before mujoco is imported (`videodex.gl.default_offscreen`,
+which importing `videodex.synth` runs).
 """
 
 from __future__ import annotations
-
-import os
 
 import mujoco
 import numpy as np
@@ -17,8 +16,6 @@ _GL: dict[str, object] = {}
 
 
 def _context(width: int, height: int):
-    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-        os.environ["MUJOCO_GL"] = "egl"
     from mujoco import gl_context
 
     ctx = _GL.get("ctx")

@@ -21,15 +21,14 @@ Modules:
 - session: `teleop(TeleopConfig, out_dir)`, the loop and its one stop path.
 """
 
-import os
+from videodex.gl import default_offscreen
 
 # Offscreen MuJoCo rendering (sim video, recorded first images) on a machine without a display:
 # chosen before the submodules import mujoco, as `videodex.cli` does.
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
+default_offscreen()
 
-from videodex.teleop.config import TeleopConfig, TeleopConfigError
-from videodex.teleop.motion import CommandRefused
-from videodex.teleop.session import TeleopResult, teleop
+from videodex.teleop.config import TeleopConfig, TeleopConfigError  # noqa: E402
+from videodex.teleop.motion import CommandRefused  # noqa: E402
+from videodex.teleop.session import TeleopResult, teleop  # noqa: E402
 
 __all__ = ["CommandRefused", "TeleopConfig", "TeleopConfigError", "TeleopResult", "teleop"]

@@ -22,6 +22,11 @@ from videodex.errors import VideodexError
 
 DEFAULT_BINS_S: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0, 60.0, math.inf)
 
+# The depth sidecar of a video, `<video stem>.depth.npz` beside it: `depth` (N, H, W) float32 m
+# of N frames and their native `frame_index` (N,). The synthetic corpora write it; the
+# retargeting pipeline reads it for `surface` gravity.
+DEPTH_SUFFIX = ".depth.npz"
+
 
 class ClipError(VideodexError, ValueError):
     """A clip record with impossible fields (stop before start, negative times, no id)."""

@@ -14,7 +14,8 @@ is always kept. Frames are converted to RGB (and resized) only when kept.
 Failures are typed and name the file: `UnreadableVideoError` (not a video, no video stream,
 unreadable header), `CorruptVideoError` (decoding fails or frames go missing in the window),
 `TruncatedVideoError` (the file ends before the window does although its header says
-otherwise), `ClipRangeError` (the window lies outside the video).
+otherwise), `ClipRangeError` (the window lies outside the video); all are
+`videodex.video.errors.VideoError`s.
 """
 
 from __future__ import annotations
@@ -27,16 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from videodex.errors import VideodexError
-
-
-class VideoError(VideodexError, ValueError):
-    """A video that cannot give the requested frames. `path` and `reason` say which and why."""
-
-    def __init__(self, path: str | Path, reason: str) -> None:
-        self.path = Path(path)
-        self.reason = reason
-        super().__init__(f"{path}: {reason}")
+from videodex.video.errors import VideoError
 
 
 class UnreadableVideoError(VideoError):

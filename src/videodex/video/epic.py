@@ -11,7 +11,8 @@ Files (the public `epic-kitchens-100-annotations` layout, CSV flavour):
 
 Segments are read as `EpicSegment`s; `to_clips` turns them into the shared `Clip` record (with
 a task from a `videodex.video.tasks.TaskMapping`). Malformed files raise `AnnotationError`
-naming the file, the line and the field.
+naming the file, the line and the field. The writer side (`SEGMENT_HEADER`, `format_segment`,
+`format_timestamp`) makes files `read_segments` reads back, for synthetic corpora.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from __future__ import annotations
 import ast
 import csv
 import dataclasses
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 from videodex.errors import VideodexError
@@ -36,6 +37,10 @@ REQUIRED_COLUMNS = (
     "narration",
     "verb_class",
     "noun_class",
+)
+SEGMENT_HEADER = (
+    "narration_id,participant_id,video_id,narration_timestamp,start_timestamp,stop_timestamp,"
+    "start_frame,stop_frame,narration,verb,verb_class,noun,noun_class,all_nouns,all_noun_classes"
 )
 
 
@@ -56,6 +61,13 @@ def parse_timestamp(text: str) -> float:
     if seconds < 0:
         raise ValueError(f"timestamp {text!r}: negative")
     return seconds
+
+
+def format_timestamp(t: float) -> str:
+    """Seconds -> EPIC timestamp "HH:MM:SS.ss" (the inverse of `parse_timestamp`, to 10 ms)."""
+    h, rem = divmod(float(t), 3600)
+    m, s = divmod(rem, 60)
+    return f"{int(h):02d}:{int(m):02d}:{s:05.2f}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +91,30 @@ class EpicSegment:
     @property
     def duration(self) -> float:
         return self.stop - self.start
+
+
+def _quoted(text: str) -> str:
+    return '"' + text.replace('"', '""') + '"'
+
+
+def _csv_field(text: str) -> str:
+    return _quoted(text) if any(c in text for c in ',"\n') else text
+
+
+def format_segment(segment: EpicSegment, all_nouns: Sequence[str] = ()) -> str:
+    """One row (no newline) of an EPIC-100 segment file, in `SEGMENT_HEADER`'s column order:
+    what `read_segments` reads back as `segment`. The narration timestamp is the start;
+    all_nouns: the names of `segment.all_noun_classes` (empty: the main noun alone)."""
+    seg = segment
+    names = list(all_nouns) or [seg.noun]
+    ids = list(seg.all_noun_classes) or [seg.noun_class]
+    all_names = _quoted("[" + ", ".join(f"'{n}'" for n in names) + "]")
+    all_ids = _quoted("[" + ", ".join(str(int(i)) for i in ids) + "]")
+    start, stop = format_timestamp(seg.start), format_timestamp(seg.stop)
+    fields = [seg.narration_id, seg.participant_id, seg.video_id, start, start, stop,
+              str(seg.start_frame), str(seg.stop_frame), seg.narration, seg.verb,
+              str(seg.verb_class), seg.noun, str(seg.noun_class)]  # fmt: skip
+    return ",".join([*(_csv_field(f) for f in fields), all_names, all_ids])
 
 
 def _open_rows(path: Path) -> Iterator[tuple[int, dict[str, str]]]:

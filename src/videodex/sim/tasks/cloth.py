@@ -10,18 +10,16 @@ Simplification (documented): the cloth carries a small rigid grip tab (a clip, `
 tall) in the middle of one edge; the two middle vertices of that edge are pinned to it,
 `PIN_HEIGHT` above the tab's bottom face. Cover with the LEAP hand uses `LEAP_COVER_BAR`
 instead: a round bar (a towel's dowel, or a rolled hem) 29 cm long and 3 cm thick along the
-whole edge, every vertex of the edge pinned to it at its axis. The LEAP cage closes on an
-object by its fingertips: a clip only 4-6 cm wide turns over in it as the cloth drags it across
-the plate's rim, and the cloth, held at one point, folds. LEAP cover, train + test, seeds 0 / 1:
-with a 4 cm clip 51/60, 45/60 (N=30 per split, with every cage offset, lift, closing order, clip
-size, friction and solver tried); a square bar 3 x 3.6 cm, N=60 per split: 113/120, 114/120;
-the round bar: 117/120, 119/120. The gripper squeezes the clip where the
-cloth is pinned (100 %) but lets a square bar slip (25/60), and the LEAP hook of uncover keeps
-the clip (60/60; a square bar 58/60), so the tab depends on the task and the embodiment
-(`ClothTask.tab_for`, which `build` and `reset` are given). A flex this coarse cannot be
-pinched between fingers, and pressing a hand on it and dragging does not carry it reliably
-(the soft contacts let the hand slip over a 6 x 6 grid), so the robot pulls the cloth by the
-tab, as a person pulls a towel by its corner or its hem.
+whole edge, every vertex of the edge pinned to it at its axis. Why: the LEAP cage closes on an
+object by its fingertips; a clip only 4-6 cm wide turns over in it as the cloth drags it across
+the plate's rim, and the cloth, held at one point, folds; the bar holds it along the whole edge.
+The gripper squeezes the clip where the cloth is pinned but lets a bar slip, and the LEAP hook
+of uncover keeps the clip, so the tab depends on the task and the embodiment
+(`ClothTask.tab_for`, which `build` and `reset` are given); the success counts behind these
+choices, measured at the time: docs/experts.md. A flex this coarse cannot be pinched between
+fingers, and pressing a hand on it and dragging does not carry it reliably (the soft contacts
+let the hand slip over a 6 x 6 grid), so the robot pulls the cloth by the tab, as a person pulls
+a towel by its corner or its hem.
 
 Coverage: the fraction of points on the plate disc (`N_RINGS` rings) that lie under the cloth's
 triangles projected on the table.
@@ -52,8 +50,8 @@ from videodex.sim.experts.motion import Key, Style, keyframe_path
 from videodex.sim.objects import ObjectSpec, Part, Split
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks.base import Episode, ExpertPlan, SimTask
+from videodex.sim.tasks.common import LEAP_HOOK, LEAP_HOOK_PRE, PIP_AHEAD
 from videodex.sim.tasks.containers import ContainerSpec, add_container, place_container
-from videodex.sim.tasks.drawer import LEAP_HOOK, LEAP_HOOK_PRE, PIP_AHEAD
 
 PLATE = "plate"
 CLOTH = "cloth"

@@ -11,8 +11,7 @@ the bar (reached through a via pose 5 cm higher and rolled 1 rad about the pulli
 which keeps the arm's IK on the elbow-up wrist branch: `OpenTask.leap_via_height`); curl them
 over the bar and down behind it, pull 15-17 cm straight back; gripper: pointing into the
 cabinet at the bar's height, move in, close on the bar (fingers above and below it) and pull.
-LEAP, tried without gain: other hook offsets (+-1 cm), the hand tipped 0.2-0.5 rad about the
-bar's axis (fingers towards the cabinet: test 53/60 -> 38/60 and worse, they catch on it).
+What was tried on the LEAP expert, with its success counts at the time: docs/experts.md.
 """
 
 from __future__ import annotations
@@ -32,19 +31,13 @@ from videodex.sim.experts.motion import Key, Style, keyframe_path
 from videodex.sim.objects import Split
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks.base import Episode, ExpertPlan, SimTask
+from videodex.sim.tasks.common import LEAP_WRAP
 
 TRAVEL = 0.18  # m
 MIN_OPEN = 0.08  # m
 CABINET = "cabinet"
 SLIDE = "drawer_slide"
 DEPTH = 0.2  # m, cabinet depth along x
-# LEAP, palm down: PIP and DIP curled so the outer finger segments hang down as a hook (used to
-# drag the cloth's tab), then the MCP flexed a little to hold (rad, API order); thumb in the palm
-# plane. LEAP_WRAP: the upright hand's fingers curled over a drawer bar and down behind it.
-LEAP_HOOK_PRE = np.array([0.0, 0.0, 1.5, 1.0] * 3 + [0.0, 0.0, 0.0, 0.0])
-LEAP_HOOK = np.array([0.0, 0.35, 1.6, 1.2] * 3 + [0.0, 0.0, 0.0, 0.0])
-LEAP_WRAP = np.array([0.0, 1.5, 1.5, 1.0] * 3 + [0.0, 0.0, 0.0, 0.0])
-PIP_AHEAD = 0.137  # m, the PIP joints ahead of the wrist (fingers straight at the MCP)
 
 
 @dataclasses.dataclass(frozen=True)

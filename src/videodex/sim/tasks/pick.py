@@ -10,66 +10,27 @@ of `experts.grasp`, fingers tipped down for tall objects.)
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import ClassVar
 
-import mujoco
 import numpy as np
 
-from videodex.data.trajectory import Embodiment, Task
+from videodex.data.trajectory import Task
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
-from videodex.sim.objects import ObjectSpec, Split, add_object, yaw_quat
+from videodex.sim.objects import ObjectSpec, Split
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks import catalog
-from videodex.sim.tasks.base import Episode, ExpertPlan, SimTask
+from videodex.sim.tasks.base import Episode, ExpertPlan
+from videodex.sim.tasks.common import ObjectRegion, ObjectTask, object_pose
 
 LIFT = 0.05  # m
-OBJECT = "object"
-
-
-class ObjectRegion:
-    """Where an object may start: x, y ranges (m) and a yaw half-range (rad)."""
-
-    def __init__(self, x: tuple[float, float], y: tuple[float, float], yaw: float) -> None:
-        self.x, self.y, self.yaw = x, y, yaw
-
-    def sample(self, rng: np.random.Generator) -> tuple[float, float, float]:
-        return (
-            float(rng.uniform(*self.x)),
-            float(rng.uniform(*self.y)),
-            float(rng.uniform(-self.yaw, self.yaw)),
-        )
-
-
 PICK_REGIONS = {
     Split.TRAIN: ObjectRegion((0.50, 0.60), (-0.12, 0.12), np.radians(30)),
     Split.TEST: ObjectRegion((0.48, 0.62), (-0.15, 0.15), np.radians(40)),
 }
 
 
-def object_pose(model: mujoco.MjModel, data: mujoco.MjData, body: str = OBJECT):
-    """(3,) position m and (4,) quaternion of a free body."""
-    b = data.body(body)
-    return b.xpos.copy(), b.xquat.copy()
-
-
-def place_object(
-    model: mujoco.MjModel,
-    data: mujoco.MjData,
-    obj: ObjectSpec,
-    x: float,
-    y: float,
-    yaw: float,
-    body: str = OBJECT,
-    z_extra: float = 0.0,
-) -> None:
-    """Set a free object's qpos so it rests on the table at (x, y) with `yaw`."""
-    adr = model.joint(f"{body}_free").qposadr[0]
-    data.qpos[adr : adr + 3] = (x, y, TABLE_Z + obj.half_height + 0.001 + z_extra)
-    data.qpos[adr + 3 : adr + 7] = yaw_quat(yaw)
-
-
-class PickTask(SimTask):
+class PickTask(ObjectTask):
     task: ClassVar[Task] = Task.PICK
     duration: ClassVar[float] = 8.0
     train_variants = catalog.PICK_TRAIN
@@ -78,23 +39,6 @@ class PickTask(SimTask):
     # None: `grasp.leap_grasp_for` (the level cage grasp; palm on top, fingers pitched down for
     # objects >= 7.5 cm tall)
     leap_grasp: ClassVar[g.LeapGrasp | None] = None
-
-    def build(self, spec: mujoco.MjSpec, variant: ObjectSpec, embodiment: Embodiment) -> None:
-        add_object(spec, variant, OBJECT)
-
-    def sample(self, rng: np.random.Generator, variant: ObjectSpec, split: Split) -> dict[str, Any]:
-        x, y, yaw = self.regions[Split(split)].sample(rng)
-        return {"object_xy": [x, y], "object_yaw": yaw}
-
-    def reset(
-        self,
-        model: mujoco.MjModel,
-        data: mujoco.MjData,
-        state: dict[str, Any],
-        embodiment: Embodiment,
-    ) -> None:
-        obj = self.variant(state["variant"])
-        place_object(model, data, obj, *state["object_xy"], state["object_yaw"])
 
     def metrics(self, model, data, state) -> dict[str, float]:
         obj = self.variant(state["variant"])

@@ -11,23 +11,13 @@ Expert: grasp and lift over the rim (LEAP: 9-11 cm over it, gripper 5-7 cm), car
 container, lower, open, back off. LEAP: the pitched cage grasp for tall objects; object-shaped
 choices (`PlaceTask._leap_grasp`, `_leap_yaw`): square boxes grasped 1 cm higher and 1 cm
 nearer the palm (the fingers otherwise land on the table in front of a small cube and catch it
-only on the lift) with the hand's yaw kept above -12 deg (a quarter turn up: negative yaws
-failed 60 %), long objects with the palm on their top, a mug straight ahead in the level cage;
-dumbbells (`leap_dumbbell_grasp`, `leap_dumbbell_jitter`): the palm on top with the object 1 cm
-less to the ring-finger side, no side jitter (half the rest), the carry planned where they hang
-(they spin 40-60 deg in the cage on the lift) and released lower.
-LEAP test split, N=60, seeds 0 / 1: 47/60 -> 53/60, 52/60 -> (dumbbells) 56/60, 55/60; N=30,
-seed 0: 25/30 -> 27/30; N=120, seeds 0 / 1 / 2: 109, 107, 109 -> 113, 112, 113 of 120; the
-dumbbell alone (its 60 episodes of N=360, seeds 0 / 1 / 2): 42, 42, 46 -> 56, 59, 57 of 60.
-LEAP train (no dumbbells, unchanged): 28/30 (seed 0), 55/60, 54/60; the gripper's plans draw
-the same random numbers and are unchanged. Tried without gain: slower lift or carry, a pause
-after a 1-2 cm lift, no carry wobble, the curled hand of rotate (much worse: small objects slip
-out), releasing lower. For dumbbells (their 60 + 60 episodes of N=360, seeds 0 + 1; 84 of 120
-with the long grasp): the hand along the bar (43), the wrist 1 cm nearer / farther (38 / 80),
-fingers tipped down 0.3 rad (53), the palm 1 cm above the top (82); and from the 1 cm side
-offset with the measured carry (107): the hand's yaw turned +17 / -17 / +34 / -34 deg off
-across the bar (96 / 95 / 92 / 60), a tighter, softer, spread or thumb-first closed hand (17 to
-106), a lift or carry 1.6-2x slower (97, 104).
+only on the lift) with the hand's yaw kept above -12 deg (a lower yaw is turned a quarter turn
+up: negative yaws failed often), long objects with the palm on their top, a mug straight ahead
+in the level cage; dumbbells (`leap_dumbbell_grasp`, `leap_dumbbell_jitter`):
+the palm on top with the object 1 cm less to the ring-finger side, no side jitter (half the
+rest), the carry planned where they hang (they spin 40-60 deg in the cage on the lift) and
+released lower. The figures behind each value are at the class attributes; what was tried on
+this expert, with its success counts at the time: docs/experts.md.
 """
 
 from __future__ import annotations
@@ -45,13 +35,13 @@ from videodex.sim.objects import ObjectSpec, Split, add_object
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks import catalog
 from videodex.sim.tasks.base import Episode, ExpertPlan, SimTask
+from videodex.sim.tasks.common import OBJECT, object_pose, place_object
 from videodex.sim.tasks.containers import (
     ContainerSpec,
     add_container,
     park_container,
     place_container,
 )
-from videodex.sim.tasks.pick import OBJECT, object_pose, place_object
 
 CONTAINERS = {
     Split.TRAIN: (

@@ -14,18 +14,17 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-import mujoco
 import numpy as np
 
 from videodex.data.trajectory import Embodiment, Task
 from videodex.robots.ik import pose_to_wrist, wrist_to_pose
 from videodex.sim.experts import grasp as g
 from videodex.sim.experts.motion import Key, Style, keyframe_path
-from videodex.sim.objects import ObjectSpec, Split, add_object
+from videodex.sim.objects import ObjectSpec, Split
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks import catalog
-from videodex.sim.tasks.base import Episode, ExpertPlan, SimTask
-from videodex.sim.tasks.pick import OBJECT, ObjectRegion, object_pose, place_object
+from videodex.sim.tasks.base import Episode, ExpertPlan
+from videodex.sim.tasks.common import ObjectRegion, ObjectTask, object_pose
 
 MIN_SHIFT = 0.05  # m
 PUSH_REGIONS = {
@@ -39,33 +38,18 @@ MIDDLE_TIP = np.array([0.228, 0.0, 0.02])  # middle fingertip in the wrist frame
 PITCH = 0.2  # rad
 
 
-class PushTask(SimTask):
+class PushTask(ObjectTask):
     task: ClassVar[Task] = Task.PUSH
     duration: ClassVar[float] = 7.0
     settle: ClassVar[float] = 1.0
     train_variants = catalog.PUSH_TRAIN
     test_variants = catalog.PUSH_TEST
-
-    def build(self, spec: mujoco.MjSpec, variant: ObjectSpec, embodiment: Embodiment) -> None:
-        add_object(spec, variant, OBJECT)
+    regions = PUSH_REGIONS
 
     def sample(self, rng: np.random.Generator, variant: ObjectSpec, split: Split) -> dict[str, Any]:
-        x, y, yaw = PUSH_REGIONS[Split(split)].sample(rng)
-        return {
-            "object_xy": [x, y],
-            "object_yaw": yaw,
-            "push_dir": float(rng.uniform(-math.radians(25), math.radians(25))),
-        }
-
-    def reset(
-        self,
-        model: mujoco.MjModel,
-        data: mujoco.MjData,
-        state: dict[str, Any],
-        embodiment: Embodiment,
-    ) -> None:
-        obj = self.variant(state["variant"])
-        place_object(model, data, obj, *state["object_xy"], state["object_yaw"])
+        state = super().sample(rng, variant, split)  # the object's pose first, then the push
+        state["push_dir"] = float(rng.uniform(-math.radians(25), math.radians(25)))
+        return state
 
     def metrics(self, model, data, state) -> dict[str, float]:
         pos, _ = object_pose(model, data)

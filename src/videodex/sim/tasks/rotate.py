@@ -11,10 +11,10 @@ upwards. LEAP, objects squeezed across more than `RotateTask.leap_wide` (5.5 cm)
 object's origin; it and other low wide objects are held with the palm on their top and the
 fingers curled down their far side (`CURLED`) and barely lifted (the cage does not hold them off
 the table); a tall wide one (a big mug) with the cage, the palm pressed onto its top, turned
-80-100 deg (it slips round in the hand). LEAP test split, N=30, seeds 0 / 1: 20/30 -> 29/30,
-29/30 (L, wide block and big mug fixed; see the class attributes for the figures). Gripper:
-a multi-part object (a T, an L, a dumbbell) is grasped by its narrowest part
-(`RotateTask.gripper_part_min_length`).
+80-100 deg (it slips round in the hand). Gripper: a multi-part object (a T, an L, a dumbbell)
+is grasped by its narrowest part (`RotateTask.gripper_part_min_length`). The figures behind each
+value are at the class attributes; what was tried, with its success counts at the time:
+docs/experts.md.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from videodex.sim.objects import ObjectSpec, Part, Split, quat_yaw
 from videodex.sim.scene import TABLE_Z
 from videodex.sim.tasks import catalog
 from videodex.sim.tasks.base import Episode, ExpertPlan
-from videodex.sim.tasks.pick import OBJECT, ObjectRegion, PickTask, object_pose
+from videodex.sim.tasks.common import OBJECT, ObjectRegion, ObjectTask, object_pose
 
 MIN_TURN = math.radians(40.0)
 MAX_SHIFT = 0.06  # m
@@ -84,7 +84,7 @@ class LeapWide:
                 raise ValueError(f"LeapWide.{name}: need 0 <= low <= high, got {(lo, hi)}")
 
 
-class RotateTask(PickTask):
+class RotateTask(ObjectTask):
     task: ClassVar[Task] = Task.ROTATE
     duration: ClassVar[float] = 10.0
     train_variants = catalog.ROTATE_TRAIN

@@ -1,7 +1,7 @@
 """A small synthetic corpus in the EPIC-KITCHENS layout, for tests, benchmarks and smoke runs.
 
 Each clip is one video `videos/P90/videos/P90_NN.MP4`: a textured room seen from a moving,
-downward-tilted camera (`wrist_synthetic.make_clip` + `wrist_synthetic_scene`), with a
+downward-tilted camera (`wrist_world.make_clip` + `wrist_world_scene`), with a
 textured blob where the hand is; beside it the `synthetic` detector's ground truth
 (`P90_NN.keypoints.npz`: noisy 2D keypoints with outliers, true camera-frame 3D keypoints) and
 the depth of the first action frame (`P90_NN.depth.npz`, for `surface` gravity). An annotation
@@ -20,12 +20,11 @@ import numpy as np
 
 from videodex.geometry.intrinsics import gopro_default
 from videodex.perception import synthetic
-from videodex.retarget.pipeline_wrist import DEPTH_SUFFIX
-from videodex.retarget.wrist_synthetic import SyntheticClip, make_clip
-from videodex.retarget.wrist_synthetic_scene import draw_hand, render, textured_room
-from videodex.synth.epic_csv import HEADER as _HEADER
-from videodex.synth.epic_csv import stamp as _stamp
+from videodex.synth.wrist_world import SyntheticClip, make_clip
+from videodex.synth.wrist_world_scene import draw_hand, render, textured_room
+from videodex.video.clips import DEPTH_SUFFIX
 from videodex.video.encode import VideoWriter
+from videodex.video.epic import SEGMENT_HEADER, EpicSegment, format_segment
 
 
 @dataclasses.dataclass
@@ -80,11 +79,23 @@ def make_demo_corpus(
         synthetic.write_ground_truth(synthetic.ground_truth_path(video), clip.keypoints_2d,
                                      clip.keypoints_3d_cam, inside)  # fmt: skip
         start, stop = first / fps, (n - 1) / fps
-        rows.append(
-            f"{vid}_0,P90,{vid},{_stamp(start)},{_stamp(start)},{_stamp(stop)},{first + 1},{n},"
-            f"take cup,take,0,cup,13,\"['cup']\",[13]"
+        segment = EpicSegment(
+            narration_id=f"{vid}_0",
+            participant_id="P90",
+            video_id=vid,
+            start=start,
+            stop=stop,
+            start_frame=first + 1,
+            stop_frame=n,
+            narration="take cup",
+            verb="take",
+            verb_class=0,
+            noun="cup",
+            noun_class=13,
+            all_noun_classes=(13,),
         )
+        rows.append(format_segment(segment))
         clips[vid], starts[vid] = clip, start
     ann = root / "EPIC_100_demo.csv"
-    ann.write_text("\n".join([_HEADER, *rows]) + "\n")
+    ann.write_text("\n".join([SEGMENT_HEADER, *rows]) + "\n")
     return DemoCorpus(root / "videos", ann, clips, starts)

@@ -1,9 +1,10 @@
 """Synthetic ground truth for the wrist chain: a hand, smooth wrist and camera motions, known
 gravity, projected keypoints with pixel noise and outliers, and a textured static scene.
 
-Used by the tests and `benchmarks/wrist.py` to measure each transform against truth.
-Frames: world W (z up), camera C (OpenCV), wrist frame of `wrist_frame` (x towards the middle
-MCP, z the palm normal). All poses are T_a_b (points in b -> points in a), metres.
+Used by the tests and `benchmarks/wrist.py` to measure each transform against truth, and by
+`synth.epic_demo` for a small EPIC-layout corpus. Frames: world W (z up), camera C (OpenCV),
+wrist frame of `retarget.wrist.wrist_frame` (x towards the middle MCP, z the palm normal). All
+poses are T_a_b (points in b -> points in a), metres.
 """
 
 from __future__ import annotations
@@ -223,7 +224,7 @@ def synthetic_imu(
     return t, accel, gyro
 
 
-TABLE_HEIGHT = 0.75  # m, the table top of `wrist_synthetic_scene.textured_room`
+TABLE_HEIGHT = 0.75  # m, the table top of `wrist_world_scene.textured_room`
 
 
 def make_contact_clip(

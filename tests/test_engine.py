@@ -1,0 +1,218 @@
+"""The one engine every parallel command maps through (`videodex.engine`): results as items
+finish (or in order), a failure record per item that raises, the same bits on 1 or 2 workers,
+one pool for several maps, workers ended by an early stop or a SIGTERM of the parent, and the
+ray engine giving what the local one gives."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import importlib.util
+import operator
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from videodex import engine
+from videodex.engine import ClusterError, EngineError, Outcome, Workers, check_engine, run_map
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        try:
+            stat = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            if d.name.isdigit() and int(stat[1]) == pid and stat[0] != "Z":
+                out.append(int(d.name))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+_DIV = operator.truediv
+
+
+def test_every_item_ends_once_in_any_order_or_in_item_order():
+    items = [0.4, 0.0, 0.2, 0.1]
+    done = [o for o in run_map(time.sleep, items, workers=2)]
+    assert sorted(o.index for o in done) == [0, 1, 2, 3] and all(o.ok for o in done)
+    assert [o.item for o in sorted(done, key=lambda o: o.index)] == items
+    ordered = list(run_map(_DIV, [1.0, 2.0, 4.0], 8.0, workers=2, ordered=True))
+    assert [o.value for o in ordered] == [0.125, 0.25, 0.5]
+    assert [o.where for o in ordered] == ["worker"] * 3
+    seen = []
+    list(run_map(_DIV, [1.0, 2.0], 1.0, progress=lambda d, n: seen.append((d, n))))
+    assert seen == [(1, 2), (2, 2)]
+
+
+@pytest.mark.parametrize("workers", [1, 2], ids=["in-process", "pool"])
+def test_an_item_that_raises_is_a_failure_record_and_the_others_go_on(workers):
+    outs = list(run_map(_inverse, [1.0, 0.0, 2.0], workers=workers, ordered=True,
+                        name=lambda x: f"divisor {x}"))  # fmt: skip
+    assert [o.ok for o in outs] == [True, False, True]
+    assert [o.value for o in outs if o.ok] == [1.0, 0.5]
+    bad = outs[1]
+    assert isinstance(bad.error, ZeroDivisionError)
+    where = "worker " if workers > 1 else ""
+    assert bad.reason == f"divisor 0.0: {where}failed (ZeroDivisionError: float division by zero)"
+    with pytest.raises(ZeroDivisionError):
+        bad.get()
+    assert Outcome(0, "x", 3).reason == "" and Outcome(0, "x", 3).get() == 3
+
+
+def _inverse(x: float) -> float:
+    return 1.0 / x
+
+
+def test_one_and_two_workers_give_the_same_bits():
+    rng = np.random.default_rng(0)
+    mats = [rng.normal(size=(300, 300)) for _ in range(4)]
+    other = rng.normal(size=(300, 300))
+    got = {w: [o.get() for o in run_map(np.dot, mats, other, workers=w, ordered=True)]
+           for w in (1, 2, 3)}  # fmt: skip
+    for w in (2, 3):
+        for a, b in zip(got[1], got[w], strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_a_worker_runs_on_one_thread_per_library():
+    for out in run_map(_threads, [None, None], workers=2):
+        env, blas = out.get()
+        assert env == engine.THREAD_ENV
+        assert blas and all(n == 1 for n in blas)
+    assert os.environ.get("OMP_NUM_THREADS") != "1" or "OMP_NUM_THREADS" in os.environ
+
+
+def _threads(_item) -> tuple[dict, list[int]]:
+    from threadpoolctl import threadpool_info
+
+    env = {k: os.environ.get(k) for k in engine.THREAD_ENV}
+    return env, [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+
+def test_one_pool_serves_several_maps_and_a_dead_worker_fails_its_item():
+    with Workers(2) as pool:
+        first = {o.get() for o in pool.map(_pid, range(4))}
+        second = {o.get() for o in pool.map(_pid, range(4))}
+        assert first | second <= set(_children(os.getpid()))
+        assert os.getpid() not in first and len(first | second) <= 2
+    assert not [p for p in first | second if _alive(p)]
+    outs = list(run_map(_exit_first, [0, 1, 2], workers=2, ordered=True))  # item 0 kills its worker
+    assert isinstance(outs[0].error, cf.process.BrokenProcessPool)
+    assert outs[0].reason.startswith("item 0: worker failed (BrokenProcessPool: ")
+    assert len(outs) == 3  # the map ends (no hang): the items lost with the pool fail too
+
+
+def _pid(_item) -> int:
+    time.sleep(0.05)
+    return os.getpid()
+
+
+def _exit_first(i: int) -> int:
+    if i == 0:
+        os._exit(1)
+    time.sleep(0.5)
+    return i
+
+
+def test_leaving_a_map_early_ends_its_workers_at_once():
+    before = set(_children(os.getpid()))  # multiprocessing's resource tracker, say
+    t0 = time.monotonic()
+    outs = run_map(time.sleep, [0.0, 60.0, 60.0, 60.0], workers=2)
+    first = next(outs)
+    assert first.index == 0
+    kids = sorted(set(_children(os.getpid())) - before)
+    outs.close()
+    assert time.monotonic() - t0 < 30
+    deadline = time.monotonic() + 5
+    while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert kids and not [p for p in kids if _alive(p)]
+
+
+_JOB = """
+import sys, time
+from videodex.engine import JobInterrupted, interrupted_message, run_map, stop_on_signals
+if __name__ == "__main__":
+    done = 0
+    with stop_on_signals():
+        try:
+            for out in run_map(time.sleep, [0.0] + [600.0] * 3, workers=2):
+                done += 1
+                print("running", flush=True)
+        except JobInterrupted as e:
+            interrupted_message("job", e, f"{done} done")
+            raise
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_sigterm_of_the_parent_stops_the_job_143_and_leaves_no_worker(tmp_path):
+    err = tmp_path / "err.txt"  # a file: leaked workers would hold a pipe open
+    with open(err, "w") as f:
+        proc = subprocess.Popen([sys.executable, "-c", _JOB], stdout=subprocess.PIPE,
+                                stderr=f, text=True)  # fmt: skip
+    workers: list[int] = []
+    try:
+        assert proc.stdout.readline().strip() == "running", err.read_text()
+        deadline = time.monotonic() + 30
+        while len(workers) < 2 and time.monotonic() < deadline:
+            workers = sorted(set(workers) | set(_children(proc.pid)))
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)  # the parent only, as `kill` does
+        assert proc.wait(30) == 143, err.read_text()
+        assert "job: stopped by SIGTERM; 1 done; rerun" in err.read_text()
+        deadline = time.monotonic() + 5
+        while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(workers) >= 2 and not [p for p in workers if _alive(p)], "workers leaked"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        for p in workers:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+
+
+def test_engines_are_checked_before_any_work(monkeypatch):
+    assert check_engine("local") is engine.Engine.LOCAL
+    with pytest.raises(EngineError, match=r"engine 'dask': not one of local \| ray"):
+        check_engine("dask")
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "ray" else real(name, *a))  # fmt: skip
+    with pytest.raises(ClusterError, match=r"engine 'ray' needs the `ray` package.*not installed"):
+        Workers(2, "ray")
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray = pytest.importorskip("ray")
+    engine.init_ray(None, 2)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.mark.slow
+def test_ray_tasks_give_what_local_processes_give(local_ray):
+    local = list(run_map(_inverse, [1.0, 0.0, 4.0], workers=2, ordered=True))
+    ray = list(run_map(_inverse, [1.0, 0.0, 4.0], workers=2, engine="ray", ordered=True))
+    assert [o.index for o in ray] == [0, 1, 2]
+    assert [o.value for o in ray] == [o.value for o in local]
+    assert isinstance(ray[1].error, ZeroDivisionError)
+    assert ray[1].reason.startswith("item 1: ray task failed (ZeroDivisionError")
+    one_at_a_time = list(run_map(_inverse, [1.0, 2.0, 4.0, 8.0], workers=1, engine="ray"))
+    assert sorted(o.value for o in one_at_a_time) == [0.125, 0.25, 0.5, 1.0]
