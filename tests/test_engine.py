@@ -88,11 +88,14 @@ def test_one_and_two_workers_give_the_same_bits():
 
 
 def test_a_worker_runs_on_one_thread_per_library():
+    mine = _threads(None)
     for out in run_map(_threads, [None, None], workers=2):
         env, blas = out.get()
         assert env == engine.THREAD_ENV
         assert blas and all(n == 1 for n in blas)
-    assert os.environ.get("OMP_NUM_THREADS") != "1" or "OMP_NUM_THREADS" in os.environ
+    [here] = run_map(_threads, [None], workers=1)  # in this process: one thread for the item
+    assert all(n == 1 for n in here.get()[1])
+    assert _threads(None) == mine  # ... and this process's settings restored after it
 
 
 def _threads(_item) -> tuple[dict, list[int]]:

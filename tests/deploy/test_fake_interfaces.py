@@ -219,21 +219,21 @@ def _scan(name: str) -> tuple[set[tuple[str, str]], list[str]]:
         return f"{path.name}:{node.lineno}: {ast.unparse(node)}"
 
     sdk_names: set[str] = set()  # names bound by an SDK import
+    tops = {m.split(".")[0] for m in SDK_MODULES}
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module in SDK_MODULES:
             for alias in node.names:
                 if alias.name not in SDK_MODULES[node.module]:
                     out.append(f"{where(node)}: {alias.name} is not in the spec")
                 sdk_names.add(alias.asname or alias.name)
-        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] in (
-            "xarm",
-            "dynamixel_sdk",
-        ):
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] in tops:
             out.append(f"{where(node)}: module {node.module} is not in the spec")
         elif isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name in SDK_MODULES:
                     sdk_names.add(alias.asname or alias.name)
+                elif alias.name.split(".")[0] in tops:
+                    out.append(f"{where(node)}: module {alias.name} is not in the spec")
 
     covered: set[ast.AST] = set()
     for node in ast.walk(tree):
@@ -308,10 +308,10 @@ def test_the_scan_sees_what_the_drivers_use():
     """Guards the scanner: it finds uses the drivers are known to make, `getattr` ones too."""
     seen = _scan("xarm")[0] | _scan("leap")[0]
     x, ph, rd = sdk.XARM_API.name, sdk.PACKET_HANDLER.name, sdk.GROUP_SYNC_READ.name
-    for use in [(x, "set_servo_angle_j"), (x, "tcp_offset"), (x, "get_err_warn_code")]:
-        assert use in seen
-    for use in [(ph, "ping"), (ph, "write2ByteTxRx"), (rd, "getData"), (x, "error_code")]:
-        assert use in seen
+    for use in [(x, "set_servo_angle_j"), (x, "error_code"), (x, "tcp_offset"), (ph, "ping")]:
+        assert use in seen, use
+    for use in [(x, "get_err_warn_code"), (ph, "write2ByteTxRx"), (rd, "getData")]:
+        assert use in seen, use
 
 
 def test_spec_versions_are_the_pins():
@@ -331,7 +331,9 @@ def test_spec_versions_are_the_pins():
 def _installed(api: sdk.SdkApi):
     """The installed class / module of `api` (skips with a message when its SDK is absent)."""
     top = api.name.split(".")[0]
-    pytest.importorskip(top, reason=f"{api.source.package} is not installed: spec unchecked")
+    pytest.importorskip(
+        top, reason=f"{api.source.package} is not installed: nothing to check against"
+    )
     parts = api.name.split(".")
     for k in range(len(parts), 0, -1):
         try:

@@ -14,8 +14,9 @@ source ("code": an int, 0 on success; a parenthesised tuple: that many values).
   that sets `__version__ = '1.18.4'`), xarm/wrapper/xarm_api.py and xarm/core/config/x_code.py;
   the 1.18.4 wheel's files are byte-identical to that commit.
 - dynamixel-sdk 4.1.0 (`DYNAMIXEL`): ROBOTIS-GIT/DynamixelSDK at commit bc3232f4 ("Update
-  versioning to 4.1.0"), python/src/dynamixel_sdk; the 4.1.0 wheel differs from it by one line
-  in the body of `GroupSyncRead.txRxPacket` (no walrus), in no signature.
+  versioning to 4.1.0", branch feature-cpp-raii; main said 4.0.5 then), python/src/dynamixel_sdk;
+  the 4.1.0 wheel differs from it by one line in the body of `GroupSyncRead.txRxPacket` (no
+  walrus), in no signature.
 - pyserial 3.5 (`PYSERIAL`): pyserial/pyserial at tag v3.5, serial/serialposix.py and
   serialutil.py (only the members `PortHandler` uses on its `ser`); byte-identical to the wheel.
 
