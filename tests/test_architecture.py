@@ -27,6 +27,7 @@ ALLOWED: dict[str, set[str]] = {
     "data": {"geometry"},
     "video": {"data", "geometry"},
     "perception": {"data", "geometry", "video"},
+    "lerobot": {"data", "geometry", "video"},
     "robots": {"data", "geometry"},
     "policy": {"data", "geometry"},
     "synth": {"data", "geometry", "video", "perception", "robots"},
@@ -36,10 +37,11 @@ ALLOWED: dict[str, set[str]] = {
     "teleop": {"data", "geometry", "video", "perception", "robots", "retarget", "deploy", "sim"},
     "experiments": {
         "data", "geometry", "video", "perception", "robots", "policy", "synth", "retarget", "sim",
+        "lerobot",
     },  # fmt: skip
     "cli": {
         "data", "geometry", "video", "perception", "robots", "policy", "synth", "retarget", "sim",
-        "deploy", "teleop", "experiments",
+        "deploy", "teleop", "experiments", "lerobot",
     },  # fmt: skip
 }
 

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from videodex.cli import app
 from videodex.data import toy
-from videodex.data.lerobot import export_lerobot
+from videodex.lerobot import export_lerobot
 from videodex.data.stats import NormStats
 from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import Embodiment, Source

@@ -80,11 +80,19 @@ def test_one_and_two_workers_give_the_same_bits():
     rng = np.random.default_rng(0)
     mats = [rng.normal(size=(300, 300)) for _ in range(4)]
     other = rng.normal(size=(300, 300))
-    got = {w: [o.get() for o in run_map(np.dot, mats, other, workers=w, ordered=True)]
+    got = {w: [o.get() for o in run_map(_pinned_dot, mats, other, workers=w, ordered=True)]
            for w in (1, 2, 3)}  # fmt: skip
     for w in (2, 3):
         for a, b in zip(got[1], got[w], strict=True):
             np.testing.assert_array_equal(a, b)
+    pooled = [o.get() for o in run_map(np.dot, mats, other, workers=2, ordered=True)]
+    for a, b in zip(got[1], pooled, strict=True):  # a worker is on one thread by itself
+        np.testing.assert_array_equal(a, b)
+
+
+def _pinned_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    with engine.one_thread():  # in this process too: the numbers of a worker
+        return a @ b
 
 
 def test_a_worker_runs_on_one_thread_per_library():
@@ -93,9 +101,11 @@ def test_a_worker_runs_on_one_thread_per_library():
         env, blas = out.get()
         assert env == engine.THREAD_ENV
         assert blas and all(n == 1 for n in blas)
-    [here] = run_map(_threads, [None], workers=1)  # in this process: one thread for the item
-    assert all(n == 1 for n in here.get()[1])
-    assert _threads(None) == mine  # ... and this process's settings restored after it
+    [here] = run_map(_threads, [None], workers=1)  # in this process: its own settings
+    assert here.get() == mine
+    with engine.one_thread():
+        assert all(n == 1 for n in _threads(None)[1])
+    assert _threads(None) == mine  # restored after the block
 
 
 def _threads(_item) -> tuple[dict, list[int]]:

@@ -19,10 +19,11 @@ What every map does the same way:
 - seeds: the engine draws no random number; an item carries its own seed, so results do not
   depend on the engine, the worker count or the order items finish in. A caller that stores
   results in item order asks for `ordered=True`.
-- threads: an item runs on one BLAS / OpenMP, torch and OpenCV thread, in a worker (a pool
-  process or a Ray task: `one_thread_each`) as in this process (`one_thread`, restored after
-  the item): the pool, not the libraries, uses the cores, and a 2-thread BLAS summing in
-  another order cannot make `--workers 2` differ from `--workers 1`.
+- threads: a worker (a pool process or a Ray task) runs on one BLAS / OpenMP, torch and OpenCV
+  thread (`one_thread_each`): the pool, not the libraries, uses the cores. An item run in this
+  process keeps this process's settings; a function whose numbers depend on them pins its own
+  threads (`one_thread`; `process_clip`, `SimEnv`), so that a 2-thread BLAS summing in another
+  order cannot make `--workers 1` differ from `--workers 2`.
 - results come as they finish (callers checkpoint as they go); `progress(done, total)` after
   each.
 - failures: an item that raises, or whose worker dies, becomes an `Outcome` with the error and a
@@ -211,7 +212,7 @@ class Workers:
         if self.engine is Engine.RAY:
             outs = self._ray_map(fn, items, args, ordered)
         elif self._pool is None and pool_size(self.workers, len(items)) <= 1:
-            outs = _in_process(fn, items, args, self.one_thread)
+            outs = _in_process(fn, items, args)
         else:
             outs = self._local_map(fn, items, args, ordered)
         try:
@@ -307,11 +308,10 @@ def run_map(
         yield from pool.map(fn, items, *args, ordered=ordered, name=name, progress=progress)
 
 
-def _in_process(fn, items: list, args: tuple, one: bool) -> Iterator[Outcome]:
+def _in_process(fn, items: list, args: tuple) -> Iterator[Outcome]:
     for i, item in enumerate(items):
         try:
-            with one_thread() if one else contextlib.nullcontext():  # a worker's numbers
-                value = fn(item, *args)
+            value = fn(item, *args)
         except Exception as e:
             yield Outcome(i, item, error=e)
         else:
@@ -362,8 +362,9 @@ def one_thread_each() -> None:
 
 @contextlib.contextmanager
 def one_thread() -> Iterator[None]:
-    """The block on one BLAS / OpenMP, torch and OpenCV thread (those loaded), as in a worker;
-    this process's settings are restored after (an item run in this process)."""
+    """The block on one BLAS / OpenMP, torch and OpenCV thread (those loaded), as in a worker,
+    then this process's settings again: for a mapped function whose numbers depend on them, so
+    that it gives in this process what it gives in a worker."""
     from threadpoolctl import threadpool_limits
 
     torch, cv2 = sys.modules.get("torch"), sys.modules.get("cv2")

@@ -106,8 +106,8 @@ def data_export_lerobot(
 ) -> None:
     """Write a dataset as a LeRobotDataset v3.0 folder."""
     from videodex.data.check import check_shards
-    from videodex.data.lerobot import export_lerobot
     from videodex.data.store import TrajectoryStore
+    from videodex.lerobot import export_lerobot
 
     store = TrajectoryStore(dataset)
     check_shards(store)  # a damaged shard named before anything is written
@@ -145,8 +145,8 @@ def data_import_lerobot(
 ) -> None:
     """Append the episodes of a LeRobotDataset v3.0 folder to a dataset, resampled to 200 steps;
     every episode is checked before any is written."""
-    from videodex.data.lerobot import LeRobotError, append_lerobot
     from videodex.data.store import DatasetError
+    from videodex.lerobot import LeRobotError, append_lerobot
 
     try:
         s = append_lerobot(

@@ -120,14 +120,21 @@ class VideoWriter:
             self._data = self._container.add_data_stream(codec_name="bin_data")
             self._data.time_base = Fraction(1, DATA_TICKS_PER_S)
 
-    def _mux(self, packets) -> None:
+    @contextlib.contextmanager
+    def _ffmpeg_errors(self):
+        """FFmpeg's errors while encoding or muxing -> VideoWriteError naming the file."""
         import av
 
         try:
-            for packet in packets:
-                self._container.mux(packet)
+            yield
         except av.error.FFmpegError as e:
             raise VideoWriteError(self.path, f"writing failed ({type(e).__name__}: {e})") from e
+
+    def _encode(self, frame) -> None:
+        """Encode one frame (None: flush the encoder) and mux what comes out."""
+        with self._ffmpeg_errors():
+            for packet in self._stream.encode(frame):
+                self._container.mux(packet)
 
     def write(self, rgb: np.ndarray, *, keyframe: bool = False) -> None:
         """Append one (H, W, 3) uint8 RGB frame; keyframe: code it as a key frame."""
@@ -153,7 +160,7 @@ class VideoWriter:
         frame.pts = self.n_frames
         if keyframe:
             frame.pict_type = av.video.frame.PictureType.I
-        self._mux(self._stream.encode(frame))
+        self._encode(frame)
         self.n_frames += 1
 
     def write_episode(self, frames: Iterable[np.ndarray]) -> tuple[float, float]:
@@ -178,23 +185,21 @@ class VideoWriter:
         pkt.stream, pkt.time_base = self._data, Fraction(1, DATA_TICKS_PER_S)
         pkt.pts = pkt.dts = int(np.rint(t_start * DATA_TICKS_PER_S))
         pkt.duration = int(np.rint(duration * DATA_TICKS_PER_S))
-        self._mux([pkt])
+        with self._ffmpeg_errors():
+            self._container.mux(pkt)
 
     def close(self) -> None:
         """Flush the encoder and, for an atomic writer, move the file into place."""
-        import av
-
         if self._container is None:
             return
         try:
             if self._stream is not None:
-                self._mux(self._stream.encode())
-            self._container.close()
-        except (VideoWriteError, av.error.FFmpegError) as e:
+                self._encode(None)
+            with self._ffmpeg_errors():
+                self._container.close()
+        except VideoWriteError:
             self.abort()
-            if isinstance(e, VideoWriteError):
-                raise
-            raise VideoWriteError(self.path, f"writing failed ({type(e).__name__}: {e})") from e
+            raise
         self._container = None
         if not self.n_frames:
             self._file.unlink(missing_ok=True)

@@ -1,7 +1,7 @@
 """The video errors: one `VideoError` for every video that cannot be read or written as asked.
 
 Decoding refines it (`videodex.video.decode`: unreadable, corrupt, truncated, out of range),
-writing raises `VideoWriteError`; the LeRobot files (`videodex.data.lerobot_video`) raise it too.
+writing raises `VideoWriteError`; the LeRobot files (`videodex.lerobot.video`) raise it too.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from typing import Any
 import av
 import numpy as np
 
-from videodex.data.lerobot_format import LeRobotExportError
+from videodex.lerobot.format import LeRobotExportError
 from videodex.video.encode import VideoWriter
 from videodex.video.errors import VideoError
 

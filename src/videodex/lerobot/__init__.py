@@ -1,7 +1,7 @@
 """Export videodex Trajectories to a LeRobotDataset v3.0 folder, and import them back.
 
 Written with pyarrow and PyAV only (lerobot itself does not install on Python 3.11); the folder
-is laid out as lerobot 0.6.1 writes it (see `lerobot_format`) so `LeRobotDataset(repo_id,
+is laid out as lerobot 0.6.1 writes it (see `lerobot.format`) so `LeRobotDataset(repo_id,
 root=out_dir)` loads it. One LeRobot episode per Trajectory, T frames at `fps`:
 
     action              (T, 6 + H) float32   the trajectory: wrist_x..wrist_rz, leap_0..leap_15
@@ -19,12 +19,12 @@ has no column for (task, embodiment, source, initial_state, provenance, image sh
 an extra JSON string column `videodex_meta` of meta/episodes, which lerobot's loader carries
 along untouched; info.json keeps exactly lerobot's keys.
 
-Foreign datasets of any layout come in through a column mapping (`lerobot_import`);
+Foreign datasets of any layout come in through a column mapping (`lerobot.reader`);
 `append_lerobot` puts them into a videodex dataset, checking every episode before it writes one.
 
-Modules: `lerobot_format` (layout, schemas, meta readers, column mappings), `lerobot_stats`
-(lerobot's stats), `lerobot_video` (mp4 via PyAV), `lerobot_export` (the writer),
-`lerobot_import` (the reader).
+Modules: `lerobot.format` (layout, schemas, meta readers, column mappings), `lerobot.stats`
+(lerobot's stats), `lerobot.video` (mp4 via PyAV), `lerobot.writer` (the writer),
+`lerobot.reader` (the reader).
 """
 
 from __future__ import annotations
@@ -39,17 +39,17 @@ from pathlib import Path
 
 import numpy as np
 
-from videodex.data import lerobot_format as fmt
-from videodex.data.lerobot_export import DEFAULT_CAMERA_KEY, LeRobotWriter, action_names
-from videodex.data.lerobot_format import (
+from videodex.data.trajectory import Embodiment, Task, Trajectory
+from videodex.lerobot import format as fmt
+from videodex.lerobot.format import (
     LeRobotError,
     LeRobotExportError,
     LeRobotFormatError,
     MappingError,
 )
-from videodex.data.lerobot_import import MappingSpec, import_lerobot, iter_lerobot
-from videodex.data.lerobot_video import preferred_codec
-from videodex.data.trajectory import Embodiment, Task, Trajectory
+from videodex.lerobot.reader import MappingSpec, import_lerobot, iter_lerobot
+from videodex.lerobot.video import preferred_codec
+from videodex.lerobot.writer import DEFAULT_CAMERA_KEY, LeRobotWriter, action_names
 
 __all__ = [
     "DEFAULT_CAMERA_KEY",
@@ -113,7 +113,7 @@ def export_lerobot(
         overwrite: replace an existing non-empty out_dir (refused otherwise).
         camera_key: video feature name; chunks_size, data_files_size_in_mb and
             video_files_size_in_mb: lerobot's file roll-over settings (written to info.json).
-        video_codec: encoder, default the first available of `lerobot_video.CODECS`
+        video_codec: encoder, default the first available of `lerobot.video.CODECS`
             ("libx264rgb", bit-exact; "libx264" yuv444p is within a few levels).
 
     Raises:

@@ -5,7 +5,7 @@ meta/episodes and comes back exactly: arrays (float32), first image, task, embod
 initial state and provenance.
 
 For a foreign dataset (any layout, any number of cameras):
-- columns: a `mapping` (`lerobot_format.build_mapping`: `--map action[0:3]=wrist_pos,
+- columns: a `mapping` (`lerobot.format.build_mapping`: `--map action[0:3]=wrist_pos,
   action[3:7]=wrist_quat,action[7:23]=hand` or a .json / .toml file) says which columns of
   `action` / `observation.state` are the wrist position, the wrist rotation (rotation vector,
   quaternion or fixed-axis rpy; in the base frame or already relative to the nominal wrist) and
@@ -41,15 +41,6 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from videodex.data import lerobot_format as fmt
-from videodex.data.lerobot_format import (
-    ColumnMapping,
-    LeRobotFormatError,
-    MappingError,
-    Target,
-    WristFrame,
-)
-from videodex.data.lerobot_video import Mp4Reader, VideoError
 from videodex.data.trajectory import (
     GRIPPER_DOF,
     LEAP_DOF,
@@ -62,6 +53,15 @@ from videodex.data.trajectory import (
     Trajectory,
     TrajectoryError,
 )
+from videodex.lerobot import format as fmt
+from videodex.lerobot.format import (
+    ColumnMapping,
+    LeRobotFormatError,
+    MappingError,
+    Target,
+    WristFrame,
+)
+from videodex.lerobot.video import Mp4Reader, VideoError
 
 VIDEODEX_META = "videodex_meta"
 _DIM_TO_EMBODIMENT = {
@@ -313,7 +313,7 @@ def iter_lerobot(
         resample_to: episodes of another length are resampled to this many steps (module
             docstring); None keeps every episode's own length.
         camera_key: the video or image feature giving the image; default the first one listed.
-        mapping: which columns are wrist and hand (`lerobot_format.build_mapping`); given, the
+        mapping: which columns are wrist and hand (`lerobot.format.build_mapping`); given, the
             folder is read as a foreign one even when it carries videodex_meta.
 
     Raises:

@@ -12,23 +12,23 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from videodex.data.lerobot import (
+from videodex.data.trajectory import Embodiment, Source, Task, Trajectory
+from videodex.lerobot import (
     LeRobotError,
     LeRobotExportError,
     LeRobotFormatError,
     export_lerobot,
     import_lerobot,
 )
-from videodex.data.lerobot_import import VIDEODEX_META, match_task, resample_linear
-from videodex.data.lerobot_stats import (
+from videodex.lerobot.reader import VIDEODEX_META, match_task, resample_linear
+from videodex.lerobot.stats import (
     STAT_KEYS,
     aggregate_stats,
     feature_stats,
     image_stats,
     sample_frame_indices,
 )
-from videodex.data.lerobot_video import Mp4Reader, Mp4Writer
-from videodex.data.trajectory import Embodiment, Source, Task, Trajectory
+from videodex.lerobot.video import Mp4Reader, Mp4Writer
 
 EXAMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "lerobot_example"
 CAM = "observation.images.cam0"

@@ -16,17 +16,17 @@ import pytest
 from typer.testing import CliRunner
 
 from videodex.cli import app
-from videodex.data import lerobot_format as fmt
-from videodex.data.lerobot import (
+from videodex.data.store import TrajectoryStore
+from videodex.data.trajectory import NOMINAL_WRIST, Embodiment, Source, Task
+from videodex.geometry import so3
+from videodex.lerobot import (
     LeRobotFormatError,
     MappingError,
     append_lerobot,
     import_lerobot,
 )
-from videodex.data.lerobot_video import Mp4Reader, Mp4Writer
-from videodex.data.store import TrajectoryStore
-from videodex.data.trajectory import NOMINAL_WRIST, Embodiment, Source, Task
-from videodex.geometry import so3
+from videodex.lerobot import format as fmt
+from videodex.lerobot.video import Mp4Reader, Mp4Writer
 
 EXAMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "lerobot_example"
 CAM0, CAM1 = "observation.images.cam0", "observation.images.cam1"

@@ -3,7 +3,7 @@
 Per episode it appends a row group to the current data file and the frames to the current mp4
 (rolling both over at lerobot's size limits), computes lerobot's per-episode stats and keeps the
 meta/episodes row; `finish` writes meta/info.json, stats.json, tasks.parquet and episodes. See
-`videodex.data.lerobot` for the feature layout and conventions.
+`videodex.lerobot` for the feature layout and conventions.
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from videodex.data import lerobot_format as fmt
-from videodex.data.lerobot_format import LeRobotExportError
-from videodex.data.lerobot_import import VIDEODEX_META
-from videodex.data.lerobot_stats import STAT_KEYS, aggregate_stats, feature_stats, image_stats
-from videodex.data.lerobot_video import CRF, EXTRA_OPTIONS, PRESET, Mp4Writer, probe_video_info
 from videodex.data.trajectory import Embodiment, Trajectory
+from videodex.lerobot import format as fmt
+from videodex.lerobot.format import LeRobotExportError
+from videodex.lerobot.reader import VIDEODEX_META
+from videodex.lerobot.stats import STAT_KEYS, aggregate_stats, feature_stats, image_stats
+from videodex.lerobot.video import CRF, EXTRA_OPTIONS, PRESET, Mp4Writer, probe_video_info
 
 DEFAULT_CAMERA_KEY = "observation.images.cam0"
 META_FORMAT = 1  # version of the videodex_meta JSON
