@@ -36,12 +36,31 @@ ALLOWED: dict[str, set[str]] = {
     "deploy": {"data", "geometry", "video", "robots", "policy", "sim"},
     "teleop": {"data", "geometry", "video", "perception", "robots", "retarget", "deploy", "sim"},
     "experiments": {
-        "data", "geometry", "video", "perception", "robots", "policy", "synth", "retarget", "sim",
+        "data",
+        "geometry",
+        "video",
+        "perception",
+        "robots",
+        "policy",
+        "synth",
+        "retarget",
+        "sim",
         "lerobot",
     },  # fmt: skip
     "cli": {
-        "data", "geometry", "video", "perception", "robots", "policy", "synth", "retarget", "sim",
-        "deploy", "teleop", "experiments", "lerobot",
+        "data",
+        "geometry",
+        "video",
+        "perception",
+        "robots",
+        "policy",
+        "synth",
+        "retarget",
+        "sim",
+        "deploy",
+        "teleop",
+        "experiments",
+        "lerobot",
     },  # fmt: skip
 }
 
@@ -204,7 +223,26 @@ def test_checker_allows_the_rules(tmp_path: Path) -> None:
 def test_cycle_finder(tmp_path: Path) -> None:
     tree = _tree(
         tmp_path,
-        {"synth/a.py": "import videodex.retarget.x\n", "retarget/b.py": "import videodex.synth.y\n"},
+        {
+            "synth/a.py": "import videodex.retarget.x\n",
+            "retarget/b.py": "import videodex.synth.y\n",
+        },
     )
     assert cycles(edges(tree)) == [["retarget", "synth", "retarget"]]
     assert cycles(edges(_tree(tmp_path / "ok", {"synth/a.py": "import videodex.video\n"}))) == []
+
+
+def test_no_task_module_imports_another_task() -> None:
+    """sim/tasks/: shared pieces live in common / base / catalog / containers, not in a task."""
+    shared = {"common", "base", "catalog", "containers"}
+    tasks = SRC / "sim" / "tasks"
+    bad = []
+    for f in sorted(tasks.glob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+                "videodex.sim.tasks."
+            ):
+                other = node.module.rsplit(".", 1)[1]
+                if other not in shared and other != f.stem and f.stem not in shared | {"__init__"}:
+                    bad.append(f"sim/tasks/{f.name} imports {node.module}")
+    assert not bad, bad

@@ -41,14 +41,18 @@ def _alive(pid: int) -> bool:
         return False
 
 
-_DIV = operator.truediv
+_DIV = operator.truediv  # fn(item, *args): item / args[0]
 
 
-def test_every_item_ends_once_in_any_order_or_in_item_order():
+def test_every_item_ends_once_as_it_finishes_or_in_item_order():
     items = [0.4, 0.0, 0.2, 0.1]
     done = [o for o in run_map(time.sleep, items, workers=2)]
     assert sorted(o.index for o in done) == [0, 1, 2, 3] and all(o.ok for o in done)
     assert [o.item for o in sorted(done, key=lambda o: o.index)] == items
+    with Workers(2) as pool:
+        list(pool.map(time.sleep, [0.5, 0.5]))  # both workers up
+        assert [o.index for o in pool.map(time.sleep, [3.0, 0.0])] == [1, 0]
+        assert [o.index for o in pool.map(time.sleep, [1.0, 0.0], ordered=True)] == [0, 1]
     ordered = list(run_map(_DIV, [1.0, 2.0, 4.0], 8.0, workers=2, ordered=True))
     assert [o.value for o in ordered] == [0.125, 0.25, 0.5]
     assert [o.where for o in ordered] == ["worker"] * 3
@@ -229,3 +233,42 @@ def test_ray_tasks_give_what_local_processes_give(local_ray):
     assert ray[1].reason.startswith("item 1: ray task failed (ZeroDivisionError")
     one_at_a_time = list(run_map(_inverse, [1.0, 2.0, 4.0, 8.0], workers=1, engine="ray"))
     assert sorted(o.value for o in one_at_a_time) == [0.125, 0.25, 0.5, 1.0]
+
+
+def test_every_parallel_command_has_the_same_engine_and_workers_options():
+    import typer
+
+    from videodex.cli import app
+
+    def commands(group, path=()):
+        for name, cmd in group.commands.items():
+            if hasattr(cmd, "commands"):
+                yield from commands(cmd, (*path, name))
+            else:
+                yield " ".join((*path, name)), cmd
+
+    found = {}
+    for path, cmd in commands(typer.main.get_command(app)):
+        params = {p.name: p for p in cmd.params}
+        if "workers" in params or "engine" in params:
+            found[path] = (params["workers"].help, params["engine"].help)
+    assert {"retarget", "sim collect", "sim eval", "synth", "experiment"} <= set(found)
+    assert len(set(found.values())) == 1, found  # one definition (videodex.cli.common)
+
+
+@pytest.mark.parametrize(
+    "command", ["synth --task pick --clips 1", "sim collect --task push --n 1"]
+)
+def test_engine_ray_without_the_package_is_refused_in_one_line(command, tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from videodex.cli import app
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "ray" else real(name, *a))  # fmt: skip
+    res = CliRunner().invoke(app, [*command.split(), "--out", str(tmp_path / "o"), "--engine",
+                                   "ray"])  # fmt: skip
+    assert res.exit_code == 2, res.output
+    [line] = [x for x in res.output.splitlines() if x.startswith("error:")]
+    assert "engine 'ray' needs the `ray` package, which is not installed here" in line

@@ -326,10 +326,17 @@ def _failed(e: BaseException) -> cf.Future:
 
 @contextlib.contextmanager
 def _environment(values: dict[str, str]) -> Iterator[None]:
-    from videodex.data.atomic import environment
-
-    with environment(**values):
+    """`values` in os.environ for the block (what the workers spawned in it inherit)."""
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
         yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 # --------------------------------------------------------------------------- worker side
@@ -349,7 +356,11 @@ def _call(fn: Callable[..., Any], one_thread: bool, item: Any, *args: Any) -> An
 
 def one_thread_each() -> None:
     """Put this process's BLAS / OpenMP pools, and torch and OpenCV where loaded, on one thread
-    (a worker's: the pool uses the cores). Libraries loaded later read THREAD_ENV."""
+    (a worker's: the pool uses the cores). Libraries loaded later read THREAD_ENV; called again,
+    it redoes the work (ms) only if modules were imported since, a new thread pool maybe."""
+    global _PINNED_AT
+    if len(sys.modules) == _PINNED_AT:
+        return
     from threadpoolctl import threadpool_limits
 
     os.environ.update(THREAD_ENV)
@@ -358,6 +369,10 @@ def one_thread_each() -> None:
         torch.set_num_threads(1)
     if (cv2 := sys.modules.get("cv2")) is not None:
         cv2.setNumThreads(1)
+    _PINNED_AT = len(sys.modules)
+
+
+_PINNED_AT = -1  # len(sys.modules) when one_thread_each last ran
 
 
 @contextlib.contextmanager

@@ -194,30 +194,9 @@ def imu_scale(
     x, w = _fit_free_gravity(D, F, H, huber)
     g_free = x[1:]
     s, g, w, r = _fit_unit_gravity(D, F, H, x, w, huber)
-    Fg = F + H[:, None] * g  # the accelerometer's view of s * D
-    var = F / H[:, None] - np.mean(F / H[:, None], axis=0)  # gravity is constant in C1
-    excitation = float(np.sqrt(np.mean(np.sum(var**2, axis=1))))
-    corr = float(np.sum(D * Fg) / max(np.sqrt(np.sum(D**2) * np.sum(Fg**2)), 1e-12))
-    quality = {
-        "gravity_norm": float(np.linalg.norm(g_free)),
-        "residual_rms": float(np.sqrt(np.mean(r**2))),
-        "excitation": excitation,
-        "correlation": corr,
-        "n_windows": len(i2),
-        "window_s": float(np.median(t[i2 + k] - t[i2 - k]) / 2),
-        "weight_mean": float(w.mean()),
-    }
-    if excitation < min_excitation:
-        raise ScaleError(
-            f"imu_scale: the accelerometer sees {excitation:.3f} m/s^2 RMS of camera "
-            f"acceleration, too small (need >= {min_excitation} m/s^2)"
-        )
-    if not s > 0 or corr < min_correlation:
-        raise ScaleError(
-            f"imu_scale: odometry and accelerometer accelerations disagree (correlation "
-            f"{corr:.2f}, need >= {min_correlation}; scale {s:.3g}) - a bad track, or the "
-            "wrong accelerometer axes"
-        )
+    window = float(np.median(t[i2 + k] - t[i2 - k]) / 2)
+    quality = _imu_quality(D, F, H, g, g_free, r, w, window)
+    _check_imu_fit(s, quality, min_excitation, min_correlation)
     return ScaleEstimate(s, ScaleMethod.IMU, quality)
 
 
@@ -331,6 +310,49 @@ def _fit_unit_gravity(
         r = np.linalg.norm(s * D - H[:, None] * g - F, axis=1) / H
         w = _huber_weights(r, huber * (1.4826 * np.median(r) + 1e-9))
     return s, g, w, r
+
+
+def _imu_quality(
+    D: np.ndarray,
+    F: np.ndarray,
+    H: np.ndarray,
+    g: np.ndarray,
+    g_free: np.ndarray,
+    r: np.ndarray,
+    w: np.ndarray,
+    window_s: float,
+) -> dict[str, Any]:
+    """The fit's diagnostics (`imu_scale`'s quality) from the windows' sums D, F, H, the fitted
+    gravity g (|g| = G) and free g_free, the last residuals r and weights w (n,)."""
+    Fg = F + H[:, None] * g  # the accelerometer's view of s * D
+    var = F / H[:, None] - np.mean(F / H[:, None], axis=0)  # gravity is constant in C1
+    return {
+        "gravity_norm": float(np.linalg.norm(g_free)),
+        "residual_rms": float(np.sqrt(np.mean(r**2))),
+        "excitation": float(np.sqrt(np.mean(np.sum(var**2, axis=1)))),
+        "correlation": float(np.sum(D * Fg) / max(np.sqrt(np.sum(D**2) * np.sum(Fg**2)), 1e-12)),
+        "n_windows": len(D),
+        "window_s": window_s,
+        "weight_mean": float(w.mean()),
+    }
+
+
+def _check_imu_fit(
+    s: float, quality: dict[str, Any], min_excitation: float, min_correlation: float
+) -> None:
+    """ScaleError unless the camera accelerated enough and both sides agree (scale > 0)."""
+    excitation, corr = quality["excitation"], quality["correlation"]
+    if excitation < min_excitation:
+        raise ScaleError(
+            f"imu_scale: the accelerometer sees {excitation:.3f} m/s^2 RMS of camera "
+            f"acceleration, too small (need >= {min_excitation} m/s^2)"
+        )
+    if not s > 0 or corr < min_correlation:
+        raise ScaleError(
+            f"imu_scale: odometry and accelerometer accelerations disagree (correlation "
+            f"{corr:.2f}, need >= {min_correlation}; scale {s:.3g}) - a bad track, or the "
+            "wrong accelerometer axes"
+        )
 
 
 def _plane(X: np.ndarray, rng: np.random.Generator, iters: int = 30) -> tuple[np.ndarray, float]:

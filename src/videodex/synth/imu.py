@@ -62,6 +62,7 @@ def specific_force_and_rate(times: np.ndarray, T_world_cam: np.ndarray) -> tuple
     f_cam = np.einsum("tji,tj->ti", R, f_world)
     rel = np.einsum("tji,tjk->tik", R[:-2], R[2:])  # R_{k-1}^T R_{k+1}
     w = np.empty_like(p)
+    # scipy's algorithm (so3 replicates it): the floats the corpus was generated with
     w[1:-1] = quat_to_rotvec(matrix_to_quat(rel, QuatMethod.MARKLEY)) / (2 * dt)
     w[0], w[-1] = w[1], w[-2]
     return f_cam, w
