@@ -19,11 +19,15 @@ import argparse
 import json
 import platform
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from videodex.deploy.fake_dynamixel import FakeBus, FakePortHandler
+# The fake Dynamixel bus of the tests (tests/fakes): the real SDK's packet work runs against it.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from fakes.fake_dynamixel import FakeBus, FakePortHandler
 from videodex.deploy.leap import LeapConfig, LeapHand
 from videodex.deploy.planner import Kinematics, make_plan
 from videodex.deploy.safety import SafetyLimits

@@ -96,10 +96,10 @@ def leap_rig(tmp_path):
     FakeXArmAPI (at the home posture) and a LeapHand on a FakeBus (fingers open), with a
     DeployConfig for xarm+leap (a file camera, 1 s, no settle, no previews, loose loop timing
     unless `limits` is given)."""
+    from fakes.fake_dynamixel import FakeBus, FakePortHandler
+    from fakes.fake_xarm import FakeXArmAPI
     from videodex.deploy import leap
     from videodex.deploy.executor import DeployConfig
-    from videodex.deploy.fake_dynamixel import FakeBus, FakePortHandler
-    from videodex.deploy.fake_xarm import FakeXArmAPI
     from videodex.deploy.leap import LeapConfig, LeapHand
     from videodex.deploy.planner import Kinematics
     from videodex.deploy.robots import XArmRobot

@@ -6,7 +6,7 @@ import dynamixel_sdk as dxl
 import numpy as np
 import pytest
 
-from videodex.deploy import fake_dynamixel as fd
+from fakes import fake_dynamixel as fd
 from videodex.deploy import leap
 from videodex.deploy.interface import DriverError
 from videodex.deploy.leap import LeapConfig, LeapHand

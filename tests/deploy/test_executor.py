@@ -10,11 +10,11 @@ import json
 import numpy as np
 import pytest
 
+from fakes.fake_dynamixel import FakeBus, FakePortHandler
+from fakes.fake_xarm import FakeXArmAPI
 from videodex.data.trajectory import Embodiment
 from videodex.deploy import leap
 from videodex.deploy.executor import DeployConfig, deploy
-from videodex.deploy.fake_dynamixel import FakeBus, FakePortHandler
-from videodex.deploy.fake_xarm import FakeXArmAPI
 from videodex.deploy.interface import Backend, DriverError
 from videodex.deploy.leap import LeapConfig, LeapHand
 from videodex.deploy.planner import Kinematics

@@ -1,5 +1,5 @@
 """The SDK fakes cannot drift from the real SDKs: fakes, drivers and installed SDKs against one
-spec (`videodex.deploy.sdk_interfaces`, read from the SDKs' source at a pinned commit).
+spec (`tests/fakes/sdk_interfaces.py`, read from the SDKs' source at a pinned commit).
 
 (a) every method a fake defines that the SDK class has has the spec's signature, exactly (names,
     order, defaults, kinds: a fake takes **kwargs only where the real one does), and returns
@@ -23,8 +23,9 @@ from pathlib import Path
 
 import pytest
 
-from videodex.deploy import fake_xarm, leap, xarm
-from videodex.deploy import sdk_interfaces as sdk
+from fakes import fake_xarm
+from fakes import sdk_interfaces as sdk
+from videodex.deploy import leap, xarm
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -73,7 +74,7 @@ def _fd():
     pytest.importorskip(
         "dynamixel_sdk", reason="dynamixel-sdk is not installed (its fake needs it)"
     )
-    from videodex.deploy import fake_dynamixel
+    from fakes import fake_dynamixel
 
     return fake_dynamixel
 

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fakes.fake_xarm import FakeXArmAPI
 from videodex.deploy import leap
 from videodex.deploy.executor import deploy
-from videodex.deploy.fake_xarm import FakeXArmAPI
 from videodex.deploy.guard import STOP_SIGNALS, Interrupted, StopGuard
 from videodex.deploy.planner import Kinematics
 from videodex.deploy.safety import SafetyLimits
@@ -184,14 +184,15 @@ def test_the_loop_timer_abandons_a_blocked_tick():
         time.sleep(0.1)  # disarmed: nothing fires
 
 
+FAKES_ROOT = Path(__file__).resolve().parents[1]  # tests/: the script imports tests/fakes
 SCRIPT = textwrap.dedent(
     """
     import json, os, sys
     import numpy as np
     from videodex.deploy import leap
     from videodex.deploy.executor import DeployConfig, deploy
-    from videodex.deploy.fake_dynamixel import FakeBus, FakePortHandler
-    from videodex.deploy.fake_xarm import FakeXArmAPI
+    from fakes.fake_dynamixel import FakeBus, FakePortHandler
+    from fakes.fake_xarm import FakeXArmAPI
     from videodex.deploy.leap import LeapConfig, LeapHand
     from videodex.deploy.planner import Kinematics
     from videodex.deploy.robots import XArmRobot
@@ -255,6 +256,12 @@ def test_a_deploy_process_killed_or_cut_off_stops_the_robot(how, tiny_ckpt, tmp_
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        env={
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(
+                filter(None, [str(FAKES_ROOT), os.environ.get("PYTHONPATH")])
+            ),
+        },
     )
     try:
         if slave is not None:

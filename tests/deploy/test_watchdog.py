@@ -139,7 +139,7 @@ def test_a_stalled_read_is_abandoned_at_the_loop_limit(where, leap_rig, tmp_path
 
 def test_a_late_loop_stops_the_robot(leap_rig, tmp_path, tiny_ckpt):
     """A tick that ends late (no single blocked call: slow work) trips the lateness check."""
-    from videodex.deploy.fake_xarm import FakeXArmAPI
+    from fakes.fake_xarm import FakeXArmAPI
     from videodex.deploy.planner import Kinematics
     from videodex.policy.predictor import PolicyPredictor
 

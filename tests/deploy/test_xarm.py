@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from videodex.deploy.fake_xarm import FakeXArmAPI
+from fakes.fake_xarm import FakeXArmAPI
 from videodex.deploy.interface import DriverError
 from videodex.deploy.xarm import XArm, XArmConfig, XArmGripper, rot_to_rpy, rpy_to_rot
 from videodex.geometry.so3 import exp_so3

@@ -72,9 +72,9 @@ def losing():
 def xarm_rig():
     """xarm_rig(embodiment) -> (api, bus or None, robot): an XArmRobot on a FakeXArmAPI at the
     home posture, with a LeapHand on a FakeBus (fingers open) or the xArm gripper."""
+    from fakes.fake_dynamixel import FakeBus, FakePortHandler
+    from fakes.fake_xarm import FakeXArmAPI
     from videodex.deploy import leap
-    from videodex.deploy.fake_dynamixel import FakeBus, FakePortHandler
-    from videodex.deploy.fake_xarm import FakeXArmAPI
     from videodex.deploy.planner import Kinematics
     from videodex.deploy.robots import XArmRobot
     from videodex.deploy.safety import SafetyLimits

@@ -204,18 +204,20 @@ def synthetic_imu(
     is R_cw (a + G z_up): a static camera reads +9.81 up. White noise (std accel_noise m/s^2,
     gyro_noise rad/s per sample) and a constant accelerometer bias of norm accel_bias."""
     from scipy.interpolate import CubicSpline
-    from scipy.spatial.transform import Rotation, Slerp
 
     from videodex.geometry.frames import A_FROM_CAMERA
+    from videodex.geometry.so3 import QuatMethod, matrix_to_quat, quat_to_rotvec, slerp
 
     times = np.asarray(times, dtype=np.float64)
     t = np.arange(times[0], times[-1], 1.0 / rate_hz)
     acc_w = CubicSpline(times, T_world_cam[:, :3, 3], axis=0)(t, 2)
-    rots = Slerp(times, Rotation.from_matrix(T_world_cam[:, :3, :3]))
-    R_wc = rots(t).as_matrix()
+    R_key = T_world_cam[:, :3, :3]
+    R_wc = slerp(times, R_key, t)
     f_cam = np.einsum("nji,nj->ni", R_wc, acc_w + np.array([0.0, 0.0, 9.80665]))
     dt = 1.0 / rate_hz
-    rel = (rots(t).inv() * rots(np.minimum(t + dt, times[-1]))).as_rotvec()
+    R_next = slerp(times, R_key, np.minimum(t + dt, times[-1]))
+    rel_R = np.einsum("nji,njk->nik", R_wc, R_next)  # R(t)^T R(t + dt)
+    rel = quat_to_rotvec(matrix_to_quat(rel_R, QuatMethod.MARKLEY))
     w_cam = rel / dt
     bias = rng.normal(size=3)
     bias *= accel_bias / np.linalg.norm(bias)
