@@ -19,9 +19,7 @@ Run: ``.venv/bin/python benchmarks/pipeline.py [--clips 6] [--camera static]`` (
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import json
-import multiprocessing
 import os
 import platform
 import statistics
@@ -48,14 +46,13 @@ def _clips(n: int, clip_s: float, video: Path):
 
 
 def _run_pool(clips, cfg, workers: int) -> float:
-    from videodex.retarget.pipeline import _init_worker
+    from videodex.engine import Workers
     from videodex.retarget.pipeline_clip import process_clip
 
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
-        list(pool.map(process_clip, clips[:workers], [cfg] * workers))  # warm: imports, graphs
+    with Workers(workers) as pool:  # the engine `videodex retarget` runs on
+        [o.get() for o in pool.map(process_clip, clips[:workers], cfg)]  # warm: imports, graphs
         t = time.perf_counter()
-        res = list(pool.map(process_clip, clips, [cfg] * len(clips)))
+        res = [o.get() for o in pool.map(process_clip, clips, cfg, ordered=True)]
         elapsed = time.perf_counter() - t
     bad = [r.message for r in res if not r.ok]
     if bad:

@@ -19,9 +19,11 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "videodex"
 
 # Shared infrastructure: any stage may import it; it imports only `errors`.
-INFRA = {"errors", "engine", "gl", "parallel_guard"}
+INFRA = {"errors", "engine", "gl"}
 
 # stage -> the stages it may import (ARCHITECTURE.md, "What may import what").
+_BELOW_EXPERIMENTS = ("data", "geometry", "video", "perception", "lerobot", "robots", "policy",
+                      "synth", "retarget", "sim")  # fmt: skip
 ALLOWED: dict[str, set[str]] = {
     "geometry": set(),
     "data": {"geometry"},
@@ -35,33 +37,8 @@ ALLOWED: dict[str, set[str]] = {
     "sim": {"data", "geometry", "video", "robots", "policy"},
     "deploy": {"data", "geometry", "video", "robots", "policy", "sim"},
     "teleop": {"data", "geometry", "video", "perception", "robots", "retarget", "deploy", "sim"},
-    "experiments": {
-        "data",
-        "geometry",
-        "video",
-        "perception",
-        "robots",
-        "policy",
-        "synth",
-        "retarget",
-        "sim",
-        "lerobot",
-    },  # fmt: skip
-    "cli": {
-        "data",
-        "geometry",
-        "video",
-        "perception",
-        "robots",
-        "policy",
-        "synth",
-        "retarget",
-        "sim",
-        "deploy",
-        "teleop",
-        "experiments",
-        "lerobot",
-    },  # fmt: skip
+    "experiments": set(_BELOW_EXPERIMENTS),
+    "cli": {*_BELOW_EXPERIMENTS, "deploy", "teleop", "experiments"},
 }
 
 # Narrower rules: (importing stage, imported stage) -> {importing file: allowed target modules}.
@@ -150,7 +127,7 @@ def cycles(all_edges: list[Edge]) -> list[list[str]]:
         state[node] = 1
         for nxt in sorted(graph.get(node, ())):
             if state.get(nxt) == 1:
-                found.append(path[path.index(nxt) :] + [nxt])
+                found.append([*path[path.index(nxt) :], nxt])
             elif nxt not in state:
                 visit(nxt, [*path, nxt])
         state[node] = 2

@@ -13,10 +13,10 @@ from typer.testing import CliRunner
 
 from videodex.cli import app
 from videodex.data import toy
-from videodex.lerobot import export_lerobot
 from videodex.data.stats import NormStats
 from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import Embodiment, Source
+from videodex.lerobot import export_lerobot
 from videodex.policy import checkpoint
 from videodex.policy.config import PolicyConfig, TrainConfig
 from videodex.policy.encoders import build_encoder

@@ -10,7 +10,7 @@ from videodex.synth import SynthError, render_corpus
 from videodex.synth.config import SYNTH_TASKS
 from videodex.synth.corpus import gt_path, load_ground_truth, video_path
 from videodex.synth.epic_csv import segment_row
-from videodex.video.epic import SEGMENT_HEADER as HEADER
+from videodex.video.epic import SEGMENT_HEADER
 from videodex.video.tasks import load_task_clips
 
 SHORT = _Cfg(action_s=1.0, pre_roll_s=0.5, post_s=0.1)  # as in conftest.py
@@ -32,7 +32,7 @@ def test_csv_parses_with_the_pipelines_reader(short_corpus):
 def test_every_task_row_maps_to_its_task(tmp_path):
     rows = [segment_row(f"P{80 + i}_0000", t, 1.0, 4.0, 15) for i, t in enumerate(SYNTH_TASKS)]
     path = tmp_path / "ann.csv"
-    path.write_text("\n".join([HEADER, *rows]) + "\n")
+    path.write_text("\n".join([SEGMENT_HEADER, *rows]) + "\n")
     for t in SYNTH_TASKS:
         got = load_task_clips(path, t)
         assert [c.video_id[:3] for c in got] == [f"P{80 + SYNTH_TASKS.index(t)}"], t

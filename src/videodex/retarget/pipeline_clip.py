@@ -19,12 +19,10 @@ Stages and what they give the result's `stats` (all floats, JSON-ready):
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import enum
 import time
 import traceback
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +30,7 @@ import cv2
 import numpy as np
 
 from videodex.data.trajectory import Embodiment, Source, Trajectory, TrajectoryError
+from videodex.engine import one_thread
 from videodex.geometry.errors import GeometryError
 from videodex.geometry.gravity import GravityError, GravityMethod
 from videodex.geometry.signal import resample_rbf
@@ -338,28 +337,12 @@ def _run(clip: Clip, cfg: ClipPipelineConfig, stats: dict[str, float]) -> Trajec
     return traj
 
 
-@contextlib.contextmanager
-def one_thread() -> Iterator[None]:
-    """Run the block on one BLAS / OpenMP, torch and OpenCV thread, restoring them after."""
-    from threadpoolctl import threadpool_limits
-
-    from videodex.retarget.hand_solver import torch_threads
-
-    old_cv = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        with threadpool_limits(limits=1), torch_threads(1):
-            yield
-    finally:
-        cv2.setNumThreads(old_cv)
-
-
 def process_clip(clip: Clip, config: ClipPipelineConfig) -> ClipResult:
     """Run one clip through the pipeline (see module docstring); never raises an Exception."""
     stats: dict[str, float] = {}
     t0 = time.perf_counter()
     try:
-        with one_thread():
+        with one_thread():  # torch and cv2 are loaded by this module's imports
             traj = _run(clip, config, stats)
         result = ClipResult(clip.clip_id, ClipStatus.OK, trajectory=traj, stats=stats)
     except _Fail as f:

@@ -62,13 +62,14 @@ from videodex.synth.clip import RenderedClip, render_clip
 from videodex.synth.config import SYNTH_TASKS, SynthConfig
 from videodex.synth.epic_csv import segment_row
 from videodex.synth.imu import gpmf_payloads
-from videodex.synth.mp4 import write_mp4
 from videodex.video.clips import DEPTH_SUFFIX
-from videodex.video.epic import SEGMENT_HEADER as HEADER
+from videodex.video.encode import write_video
+from videodex.video.epic import SEGMENT_HEADER
 
 CONFIG_FILE = "synth_config.json"
 ANNOTATIONS = "EPIC_100_synth.csv"
 GT_SUFFIX = ".gt.npz"
+VIDEO_PRESET = "veryfast"  # x264 preset of the corpus videos (crf and key-frame gap: SynthConfig)
 
 
 class SynthError(VideodexError, RuntimeError):
@@ -177,8 +178,10 @@ def write_clip(clip: RenderedClip, video: Path, config: SynthConfig, meta: dict[
     os.replace(kp_tmp, synthetic.ground_truth_path(video))
     _save_npz(video.with_name(stem + DEPTH_SUFFIX), depth=clip.depth[None].astype(np.float32),
               frame_index=np.array([clip.depth_index]))  # fmt: skip
-    write_mp4(video, clip.frames, config.fps, gpmf_payloads(clip.imu), crf=config.crf,
-              gop=config.gop)  # fmt: skip
+    # H.264 with a GoPro-style 'gpmd' telemetry track, so video.gopro.read_imu reads the IMU
+    # from the file as from a real GoPro's; written atomically (temporary name, then renamed)
+    write_video(video, clip.frames, config.fps, gpmf_payloads(clip.imu), crf=config.crf,
+                gop=config.gop, preset=VIDEO_PRESET)  # fmt: skip
     _save_npz(gt_path(video), meta=np.array(json.dumps(meta)), **ground_truth_arrays(clip))
     return len(clip.frames)
 
@@ -232,7 +235,7 @@ def write_annotations(out: str | Path) -> Path:
         if p.is_file():
             rows.extend(p.read_text().splitlines()[1:])
     path = out / ANNOTATIONS
-    atomic_write_text(path, "\n".join([HEADER, *rows]) + "\n")
+    atomic_write_text(path, "\n".join([SEGMENT_HEADER, *rows]) + "\n")
     return path
 
 
@@ -293,7 +296,9 @@ def _write_task_annotations(out: Path, task: Task) -> tuple[list[str], Path]:
     clips = _clip_files(out, task)
     rows = [_row_of(gt) for gt in clips.values()]
     (out / "annotations").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "annotations" / f"{task.value}.csv", "\n".join([HEADER, *rows]) + "\n")
+    atomic_write_text(
+        out / "annotations" / f"{task.value}.csv", "\n".join([SEGMENT_HEADER, *rows]) + "\n"
+    )
     return [video_id(task, i) for i in clips], write_annotations(out)
 
 
