@@ -8,16 +8,34 @@ machine without a display: set before the import, a Renderer renders with EGL; s
 the Renderer fails with "an OpenGL platform library has not been loaded"). It still reaches
 child processes started later, which import mujoco afresh.
 
-So `default_offscreen()` is called before anything imports mujoco: by the command line
-(`videodex.cli`), tests/conftest.py, the benchmarks, the two packages a library user renders
-through (`videodex.synth`, `videodex.teleop`) when they are imported, and the synth corpus before
-it spawns its render workers. The renderers themselves (`sim.render`, `synth.offscreen`) do not
-call it: by the time they run, mujoco is imported and the choice is made.
+So `default_offscreen()` is called where a process starts, before anything imports mujoco:
+the command line (`videodex.cli`), tests/conftest.py, the benchmarks, and the synth corpus
+before it spawns its render workers (fresh processes that import mujoco themselves). No stage
+package sets it when imported. A library user on a machine without a display sets MUJOCO_GL=egl
+(or calls `default_offscreen()`) before importing mujoco; if they did not, the renderers
+(`sim.render`, `synth.offscreen`, the hand-retargeting preview) raise `OffscreenGLError`, which
+says so, instead of MuJoCo's bare "an OpenGL platform library has not been loaded".
 """
 
 from __future__ import annotations
 
 import os
+
+from videodex.errors import VideodexError
+
+
+class OffscreenGLError(VideodexError, RuntimeError):
+    """MuJoCo could not open an offscreen OpenGL context."""
+
+    @classmethod
+    def explain(cls, error: Exception) -> OffscreenGLError:
+        """The error to raise when making a MuJoCo renderer / GL context failed with `error`."""
+        value = os.environ.get("MUJOCO_GL")
+        return cls(
+            f"MuJoCo could not render offscreen ({error}); MUJOCO_GL is {value!r}. On a machine "
+            "without a display set MUJOCO_GL=egl (or osmesa) before mujoco is imported, or call "
+            "videodex.gl.default_offscreen() first (`videodex ...` commands do this)"
+        )
 
 
 def default_offscreen() -> str | None:

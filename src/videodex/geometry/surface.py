@@ -38,11 +38,11 @@ class PlaneFit:
     n_points: int
 
 
-def backproject_depth(
-    depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None = None, stride: int = 1
-) -> np.ndarray:
-    """Camera-frame points (N, 3) of the valid (finite, > 0, in `mask`) pixels of a depth map
-    (H, W) in metres (or any consistent unit), taking every `stride`-th row and column."""
+def _sample_depth(
+    depth: np.ndarray, mask: np.ndarray | None, stride: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every `stride`-th pixel of a depth map (H, W): its column u, row v and depth z, each
+    (H', W'), and `valid` (H', W') bool: z finite, > 0 and in `mask` (H, W) bool, if given."""
     depth = np.asarray(depth, dtype=np.float64)
     if depth.ndim != 2:
         raise ShapeError(f"depth: expected (H, W), got {depth.shape}")
@@ -50,9 +50,18 @@ def backproject_depth(
         raise ShapeError(f"mask: expected {depth.shape}, got {np.shape(mask)}")
     v, u = np.mgrid[0 : depth.shape[0] : stride, 0 : depth.shape[1] : stride]
     z = depth[v, u]
-    ok = np.isfinite(z) & (z > 0)
+    valid = np.isfinite(z) & (z > 0)
     if mask is not None:
-        ok &= np.asarray(mask, dtype=bool)[v, u]
+        valid &= np.asarray(mask, dtype=bool)[v, u]
+    return u, v, z, valid
+
+
+def backproject_depth(
+    depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None = None, stride: int = 1
+) -> np.ndarray:
+    """Camera-frame points (N, 3) of the valid (finite, > 0, in `mask`) pixels of a depth map
+    (H, W) in metres (or any consistent unit), taking every `stride`-th row and column."""
+    u, v, z, ok = _sample_depth(depth, mask, stride)
     uv = np.stack([u[ok], v[ok]], axis=-1).astype(np.float64)
     return intrinsics.unproject(uv, z[ok])
 
@@ -182,16 +191,7 @@ def floor_normal_from_depth(
     depth, so it works for depth known only up to scale. Planes more than `max_angle_deg` from
     `prior_up` are not considered (walls). The returned normal points up (towards the camera).
     """
-    depth = np.asarray(depth, dtype=np.float64)
-    if depth.ndim != 2:
-        raise ShapeError(f"depth: expected (H, W), got {depth.shape}")
-    if mask is not None and np.shape(mask) != depth.shape:
-        raise ShapeError(f"mask: expected {depth.shape}, got {np.shape(mask)}")
-    v, u = np.mgrid[0 : depth.shape[0] : stride, 0 : depth.shape[1] : stride]
-    z = depth[v, u]
-    valid = np.isfinite(z) & (z > 0)
-    if mask is not None:
-        valid &= np.asarray(mask, dtype=bool)[v, u]
+    u, v, z, valid = _sample_depth(depth, mask, stride)
     grid = intrinsics.unproject(
         np.stack([u, v], axis=-1).astype(np.float64), np.where(valid, z, np.nan)
     )

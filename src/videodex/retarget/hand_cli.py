@@ -25,6 +25,7 @@ import numpy as np
 from videodex.data.atomic import atomic_open
 from videodex.data.trajectory import Embodiment, HandSide
 from videodex.errors import VideodexError
+from videodex.gl import OffscreenGLError
 from videodex.retarget import hand, human_hand
 
 PANEL = 480
@@ -157,9 +158,7 @@ class _RobotView:
         try:
             self.renderer = mujoco.Renderer(self.model, PANEL, PANEL)
         except Exception as e:  # no GL context: the message says which backend failed
-            raise RetargetCliError(
-                f"MuJoCo could not render offscreen ({e}); set MUJOCO_GL=egl or osmesa"
-            ) from e
+            raise OffscreenGLError.explain(e) from e
         self.cam = mujoco.MjvCamera()
         self.cam.lookat[:] = lookat
         self.cam.distance, self.cam.azimuth, self.cam.elevation = 0.42, 180.0, -10.0

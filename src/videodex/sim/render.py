@@ -12,6 +12,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from videodex.gl import OffscreenGLError
 from videodex.sim.scene import IMAGE_SIZE, POLICY_CAMERA
 
 
@@ -34,7 +35,10 @@ class Cameras:
         key = (int(height), int(width))
         r = self._renderers.get(key)
         if r is None:
-            r = mujoco.Renderer(self.model, *key)
+            try:
+                r = mujoco.Renderer(self.model, *key)
+            except Exception as e:  # no GL platform loaded / no device
+                raise OffscreenGLError.explain(e) from e
             self._renderers[key] = r
         r.update_scene(data, camera)
         return r.render().copy()

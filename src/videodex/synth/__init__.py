@@ -6,14 +6,7 @@ EPIC-KITCHENS-layout folder that `videodex retarget --detector synthetic` reads 
 (see `videodex.synth.corpus` for the layout and ground truth).
 """
 
-from videodex.gl import default_offscreen
-
-# Offscreen rendering on a headless machine, for library users too: MuJoCo picks its GL backend
-# when first imported, so before the renderer's modules load (the corpus's spawned render
-# workers inherit the choice).
-default_offscreen()
-
-from videodex.synth.config import SYNTH_TASKS, ImuConfig, SynthConfig  # noqa: E402
+from videodex.synth.config import SYNTH_TASKS, ImuConfig, SynthConfig
 
 _CORPUS = ("CorpusSummary", "SynthError", "load_ground_truth", "render_corpus")
 

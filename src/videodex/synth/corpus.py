@@ -57,6 +57,7 @@ from videodex.engine import (
 from videodex.errors import VideodexError
 from videodex.geometry.frames import A_FROM_CAMERA as _A
 from videodex.geometry.frames import pitch_roll_from_up
+from videodex.gl import default_offscreen
 from videodex.perception import synthetic
 from videodex.synth.clip import RenderedClip, render_clip
 from videodex.synth.config import SYNTH_TASKS, SynthConfig
@@ -336,6 +337,7 @@ def render_corpus(
 
     frames = 0
     bar = tqdm(total=len(todo), unit="clip", desc=f"synth {task.value}", disable=not progress)
+    default_offscreen()  # the render workers are fresh processes: they import mujoco themselves
     rendered = run_map(_render, todo, task.value, int(seed), str(out), config.to_dict(),
                        workers=workers, engine=engine)  # fmt: skip
     stopped: JobInterrupted | None = None

@@ -12,6 +12,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from videodex.gl import OffscreenGLError
+
 _GL: dict[str, object] = {}
 
 
@@ -35,9 +37,12 @@ class Offscreen:
     def __init__(self, model: mujoco.MjModel, height: int, width: int, camera: str) -> None:
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, height)
-        _context(width, height)
         self.model, self.h, self.w = model, height, width
-        self.con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
+        try:
+            _context(width, height)
+            self.con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
+        except Exception as e:  # no GL platform loaded / no device
+            raise OffscreenGLError.explain(e) from e
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.con)
         self.scene = mujoco.MjvScene(model, maxgeom=2000)
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0

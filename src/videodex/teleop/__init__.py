@@ -21,14 +21,8 @@ Modules:
 - session: `teleop(TeleopConfig, out_dir)`, the loop and its one stop path.
 """
 
-from videodex.gl import default_offscreen
-
-# Offscreen MuJoCo rendering (sim video, recorded first images) on a machine without a display:
-# chosen before the submodules import mujoco, as `videodex.cli` does.
-default_offscreen()
-
-from videodex.teleop.config import TeleopConfig, TeleopConfigError  # noqa: E402
-from videodex.teleop.motion import CommandRefused  # noqa: E402
-from videodex.teleop.session import TeleopResult, teleop  # noqa: E402
+from videodex.teleop.config import TeleopConfig, TeleopConfigError
+from videodex.teleop.motion import CommandRefused
+from videodex.teleop.session import TeleopResult, teleop
 
 __all__ = ["CommandRefused", "TeleopConfig", "TeleopConfigError", "TeleopResult", "teleop"]
