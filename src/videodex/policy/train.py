@@ -420,21 +420,10 @@ def _step(
     idx = batch_indices(len(data), train_cfg.batch_size, train_cfg.seed, stage, step)
     state = data.states[idx].to(device)
     target = data.actions[idx].to(device)
-    if data.features is not None:
-        view = np.random.default_rng([train_cfg.seed, stage, step, 7]).integers(
-            0, data.features.shape[0], size=len(idx)
-        )
-        pred = model(state, feature=data.features[view, idx].to(device))
-    else:
-        torch.manual_seed(hash((train_cfg.seed, stage, step)) % (2**31))
-        x = to_float(data.images[idx].to(device), policy_cfg.image_size)
-        if augment is not None:
-            x = augment(x)
-        with torch.autocast(
-            device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=train_cfg.bf16
-        ):
-            feat = model.encoder(x)
-        pred = model(state, feature=feat.float())
+    feature = batch_feature(
+        model.encoder, data, idx, augment, train_cfg, policy_cfg, stage, step, device
+    )
+    pred = model(state, feature=feature)
     loss = torch.nn.functional.l1_loss(pred, target)
     opt.zero_grad(set_to_none=True)
     loss.backward()

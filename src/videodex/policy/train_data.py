@@ -20,6 +20,7 @@ from videodex.data.atomic import atomic_open
 from videodex.data.stats import NormStats
 from videodex.data.store import TrajectoryStore
 from videodex.policy.augment import build_augment, to_float
+from videodex.policy.config import PolicyConfig, TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +52,39 @@ def batch_indices(n: int, batch_size: int, seed: int, stage: int, step: int) -> 
     epoch, k = divmod(step, per_epoch)
     perm = np.random.default_rng([seed, stage, epoch]).permutation(n)
     return perm[k * b : (k + 1) * b]
+
+
+def batch_feature(
+    encoder: torch.nn.Module,
+    data: StageData,
+    idx: np.ndarray,
+    augment: torch.nn.Module | None,
+    train_cfg: TrainConfig,
+    policy_cfg: PolicyConfig,
+    stage: int,
+    step: int,
+    device: str,
+) -> torch.Tensor:
+    """The image feature (B, F) float32 of the batch `idx` at optimiser step (stage, step).
+
+    With cached features: one view per row (clean or augmented), drawn from (seed, stage, step).
+    Otherwise the images go through `augment` (seeded by (seed, stage, step)) and `encoder`, under
+    bf16 autocast when `train_cfg.bf16`; gradients flow into a trainable encoder.
+    """
+    if data.features is not None:
+        view = np.random.default_rng([train_cfg.seed, stage, step, 7]).integers(
+            0, data.features.shape[0], size=len(idx)
+        )
+        return data.features[view, idx].to(device)
+    torch.manual_seed(hash((train_cfg.seed, stage, step)) % (2**31))
+    x = to_float(data.images[idx].to(device), policy_cfg.image_size)
+    if augment is not None:
+        x = augment(x)
+    with torch.autocast(
+        device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=train_cfg.bf16
+    ):
+        feat = encoder(x)
+    return feat.float()
 
 
 @torch.no_grad()
