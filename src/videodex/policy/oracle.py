@@ -42,7 +42,12 @@ from videodex.policy.encoders import EncoderIdentity, build_encoder
 from videodex.policy.networks import build_head
 from videodex.policy.predictor import check_batch
 from videodex.policy.train import TrainingDivergedError, TrainResult, write_report
-from videodex.policy.train_data import batch_indices, cache_frozen_features, load_stage
+from videodex.policy.train_data import (
+    batch_feature,
+    batch_indices,
+    cache_frozen_features,
+    load_stage,
+)
 
 log = logging.getLogger(__name__)
 

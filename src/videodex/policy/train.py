@@ -27,12 +27,13 @@ from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import Embodiment
 from videodex.errors import VideodexError
 from videodex.policy import checkpoint
-from videodex.policy.augment import build_augment, to_float
+from videodex.policy.augment import build_augment
 from videodex.policy.config import ConfigError, PolicyConfig, TrainConfig, to_dict
 from videodex.policy.encoders import build_encoder
 from videodex.policy.networks import TrajectoryPolicy
 from videodex.policy.train_data import (
     StageData,
+    batch_feature,
     batch_indices,
     cache_frozen_features,
     load_stage,
@@ -368,31 +369,30 @@ def _save_last(
 ) -> None:
     """Write `last.pt` (the model, Adam's state unless the stage is done (`opt` None), where to
     resume: `nxt` = (stage, step), the losses not yet logged) and metrics.csv."""
-    checkpoint.save(
-        run.last,
-        model=model,
-        policy_cfg=run.policy_cfg,
-        train_cfg=run.train_cfg,
-        stats=run.data.stats,
-        encoder_identity=run.identity,
-        embodiment=run.data.embodiment.value,
-        tasks=run.data.tasks,
-        extra={
-            "resume_key": run.key,
-            "stage": nxt[0],
-            "stage_step": nxt[1],
-            "optimizer": None if opt is None else opt.state_dict(),
-            "global_step": prog.global_step,
-            "running_loss": [float(v) for v in running],
-        },
-    )
-    _write_metrics(run.metrics_path, prog.rows)
+    extra = {
+        "resume_key": run.key,
+        "stage": nxt[0],
+        "stage_step": nxt[1],
+        "optimizer": None if opt is None else opt.state_dict(),
+        "global_step": prog.global_step,
+        "running_loss": [float(v) for v in running],
+    }
+    _save(run, model, prog, run.last, extra)
 
 
 def _save_final(run: _Run, model: TrajectoryPolicy, prog: _Progress, final: Path) -> None:
     """Write the finished policy to `final`, then metrics.csv and the report."""
+    _save(run, model, prog, final, {"global_step": prog.global_step, "final_loss": prog.final_loss})
+    write_report(run.out, prog.rows, run.train_cfg)
+
+
+def _save(
+    run: _Run, model: TrajectoryPolicy, prog: _Progress, path: Path, extra: dict[str, Any]
+) -> None:
+    """Write the run's checkpoint (model, configs, normaliser, encoder, embodiment, tasks and
+    `extra`) to `path`, then metrics.csv."""
     checkpoint.save(
-        final,
+        path,
         model=model,
         policy_cfg=run.policy_cfg,
         train_cfg=run.train_cfg,
@@ -400,10 +400,9 @@ def _save_final(run: _Run, model: TrajectoryPolicy, prog: _Progress, final: Path
         encoder_identity=run.identity,
         embodiment=run.data.embodiment.value,
         tasks=run.data.tasks,
-        extra={"global_step": prog.global_step, "final_loss": prog.final_loss},
+        extra=extra,
     )
     _write_metrics(run.metrics_path, prog.rows)
-    write_report(run.out, prog.rows, run.train_cfg)
 
 
 def _step(

@@ -55,7 +55,7 @@ from videodex.sim.evaluate import (
     episode_rates,
     run_config,
 )
-from videodex.sim.execute import ExecConfig
+from videodex.sim.execute import ExecConfig, clear_warnings, fired_warnings
 from videodex.sim.objects import Split
 from videodex.sim.scene import IMAGE_SIZE, OVERVIEW_CAMERA, POLICY_CAMERA, camera_pose_name
 from videodex.sim.tasks import get_task, make_episodes
@@ -106,8 +106,7 @@ class _Live:
         self.event: pt.PerturbEvent | None = None
         self.writer = None
         self.video: str | None = None
-        for stat in env.data.warning:
-            stat.number = 0
+        clear_warnings(env.data)
 
     def set_plan(self, plan: np.ndarray, k: int, replan: ReplanConfig) -> None:
         if self.actions is None:
@@ -164,10 +163,7 @@ class _Live:
 
     def outcome(self) -> EpisodeOutcome:
         env, ep = self.env, self.episode
-        d = env.data
-        warnings = {
-            mujoco.mjtWarning(i).name: int(st.number) for i, st in enumerate(d.warning) if st.number
-        }
+        warnings = fired_warnings(env.data)  # before the task's success and metrics read it
         return EpisodeOutcome(
             episode_id=ep.episode_id,
             index=ep.index,

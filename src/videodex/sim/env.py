@@ -174,12 +174,9 @@ class SimEnv:
 
         duration = config.duration or self.impl.duration
         settle = self.impl.settle if config.settle is None else config.settle
-        for stat in d.warning:
-            stat.number = 0
+        execute.clear_warnings(d)
         n = execute.run(m, d, acts, targets, duration, settle, cb, config.frame_every)
-        warnings = {
-            mujoco.mjtWarning(i).name: int(st.number) for i, st in enumerate(d.warning) if st.number
-        }
+        warnings = execute.fired_warnings(d)  # before the task's success and metrics read `d`
         return Rollout(
             success=self.success(),
             metrics=self.metrics(),

@@ -32,6 +32,19 @@ class ExecConfig:
             raise ValueError(f"ExecConfig.settle must be >= 0 s, got {self.settle}")
 
 
+def clear_warnings(data: mujoco.MjData) -> None:
+    """Zero MuJoCo's warning counters in `data` (before a rollout whose warnings are read)."""
+    for stat in data.warning:
+        stat.number = 0
+
+
+def fired_warnings(data: mujoco.MjData) -> dict[str, int]:
+    """The MuJoCo warnings counted in `data` since `clear_warnings`: name -> count (> 0)."""
+    return {
+        mujoco.mjtWarning(i).name: int(st.number) for i, st in enumerate(data.warning) if st.number
+    }
+
+
 def run(
     model: mujoco.MjModel,
     data: mujoco.MjData,

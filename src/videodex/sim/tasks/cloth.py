@@ -153,48 +153,15 @@ CLOTH_TRAIN = tuple(
     )
     for i in range(12)
 )
+# (name, n, spacing, mass, friction, damping, rgba, plate: name, radius, rgba)
+# fmt: off
 CLOTH_TEST = (
-    ClothSpec(
-        "purple_big_cloth",
-        6,
-        0.054,
-        0.045,
-        0.4,
-        0.002,
-        (0.55, 0.2, 0.7, 1),
-        _plate("grey_plate", 0.095, (0.6, 0.6, 0.62, 1)),
-    ),
-    ClothSpec(
-        "white_small_cloth",
-        6,
-        0.046,
-        0.025,
-        0.35,
-        0.002,
-        (0.95, 0.95, 0.95, 1),
-        _plate("green_plate", 0.08, (0.45, 0.75, 0.5, 1)),
-    ),
-    ClothSpec(
-        "orange_heavy_cloth",
-        6,
-        0.05,
-        0.06,
-        0.45,
-        0.004,
-        (0.95, 0.5, 0.1, 1),
-        _plate("black_plate", 0.09, (0.15, 0.15, 0.15, 1)),
-    ),
-    ClothSpec(
-        "pink_cloth",
-        6,
-        0.05,
-        0.035,
-        0.3,
-        0.002,
-        (0.95, 0.5, 0.7, 1),
-        _plate("brown_plate", 0.088, (0.5, 0.32, 0.18, 1)),
-    ),
+    ClothSpec("purple_big_cloth", 6, 0.054, 0.045, 0.4, 0.002, (0.55, 0.2, 0.7, 1), _plate("grey_plate", 0.095, (0.6, 0.6, 0.62, 1))),
+    ClothSpec("white_small_cloth", 6, 0.046, 0.025, 0.35, 0.002, (0.95, 0.95, 0.95, 1), _plate("green_plate", 0.08, (0.45, 0.75, 0.5, 1))),
+    ClothSpec("orange_heavy_cloth", 6, 0.05, 0.06, 0.45, 0.004, (0.95, 0.5, 0.1, 1), _plate("black_plate", 0.09, (0.15, 0.15, 0.15, 1))),
+    ClothSpec("pink_cloth", 6, 0.05, 0.035, 0.3, 0.002, (0.95, 0.5, 0.7, 1), _plate("brown_plate", 0.088, (0.5, 0.32, 0.18, 1))),
 )
+# fmt: on
 
 
 def tab_object(c: ClothSpec, tab: TabSpec = TAB) -> ObjectSpec:
