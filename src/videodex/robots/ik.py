@@ -92,6 +92,9 @@ class ArmIK:
     def _error(self, pos: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, float, float]:
         d = self.data
         ep = pos - d.site_xpos[self.site]
+        # MuJoCo's own C routines on MuJoCo's state, in the IK's inner loop (per iteration, per
+        # step): the same floats as so3.matrix_to_quat(..., QuatMethod.SHEPPERD), without the
+        # Python cost of the batched replica.
         cur = np.zeros(4)
         tgt = np.zeros(4)
         mujoco.mju_mat2Quat(cur, d.site_xmat[self.site])

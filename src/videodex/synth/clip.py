@@ -18,6 +18,7 @@ import numpy as np
 
 from videodex.data.trajectory import HandSide, Task
 from videodex.geometry.intrinsics import Intrinsics, gopro_default
+from videodex.geometry.so3 import QuatMethod, matrix_to_quat
 from videodex.synth import fingers
 from videodex.synth.config import SynthConfig
 from videodex.synth.imu import ImuSamples, imu_from_motion
@@ -222,10 +223,8 @@ def arm_poses(person: Person, T_cam: np.ndarray, T_wrist: np.ndarray) -> tuple[n
 
 def _set_free(model: mujoco.MjModel, data: mujoco.MjData, body: str, T: np.ndarray) -> None:
     adr = model.jnt_qposadr[model.body(body).jntadr[0]]
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(T[:3, :3]).ravel())
     data.qpos[adr : adr + 3] = T[:3, 3]
-    data.qpos[adr + 3 : adr + 7] = q
+    data.qpos[adr + 3 : adr + 7] = matrix_to_quat(T[:3, :3], QuatMethod.SHEPPERD)
 
 
 def render_clip(seed: int, task: Task | str, config: SynthConfig, side: HandSide | None = None) -> RenderedClip:  # fmt: skip
