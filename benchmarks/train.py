@@ -1,21 +1,60 @@
 """Training speed: optimiser steps/s at batch 32, with cached encoder features (the frozen-encoder
 path) and with the encoder in the loop (augmentations + encoder forward/backward), at 96 and
-224 px. Prints one JSON line. Usage: python benchmarks/train.py [--quick]
+224 px, and the cached-feature steps/s against the memory roofline.
+
+Usage: python benchmarks/train.py [--quick] [--roofline] [--rounds R]
+(--roofline: the roofline part only). Prints a readable roofline table, then one JSON line.
+
+Roofline model (cached features, fused Adam, float32 = 4 B). Per optimiser step, with P the
+trainable weights and A the elements of every tensor the forward pass writes (op outputs that
+are not views: activations, the gathered feature batch, the loss), the bytes that must move are
+
+    forward      read every weight once                                        4 P
+    backward     read every weight again (input gradients), write its gradient 8 P
+    Adam         read param, grad, exp_avg, exp_avg_sq; write param, exp_avg,
+                 exp_avg_sq                                                   28 P
+    activations  forward: written once, read once; backward: its gradient
+                 written once, read once                                      16 A
+
+(A is counted by a dispatch mode over one forward pass.) No cache reuse is credited: at N = 300
+the weights (20 MB) and Adam's state (60 MB) exceed the L2 and share the L3 with other
+tenants. Bandwidth: STREAM triad ``a = b + s c`` on three 64 MiB float32 arrays (12 B per
+element), on the training threads. bound = bandwidth / bytes per step (steps/s at the memory
+limit); ratio = bound / measured steps/s (1.0 = at the roofline). For context, the compute
+bound: matmul FLOPs per step (torch's FlopCounterMode, forward + backward) over the rate of a
+cache-resident 512^3 float32 GEMM on the same threads. Bandwidth, GEMM rate and every variant's
+steps/s are measured in the same rounds, interleaved, and reported as medians over rounds (the
+ratio as the median of per-round ratios), so a shared machine slows bound and training alike.
+Variants: N = 300 and N = 30 basis functions; the paper's head (the default) and the opt-in
+options of ``NDPStream``: ``_reduced`` (reduced basis: the same trajectories from fewer weights)
+and ``_bf16`` (the MLP matmuls in bf16); bf16 variants are counted as float32 (the model does
+not price autocast's casts, so their bound is optimistic and their ratio pessimistic).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
 import platform
-import sys
+import statistics
 import time
+from collections.abc import Callable
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils.flop_counter import FlopCounterMode
 
 from videodex.policy.augment import build_augment, to_float
 from videodex.policy.config import PolicyConfig
 from videodex.policy.encoders import build_encoder
-from videodex.policy.networks import TrajectoryPolicy
+from videodex.policy.networks import StreamPolicy, TrajectoryPolicy
+
+BATCH = 32
+FEAT_DIM = 512  # the ResNet-18 feature size, as in training with a frozen R3M encoder
+BYTES = 4  # float32
+TRIAD_ELEMS = 16 * 2**20  # 64 MiB per array, 3 arrays: far beyond the 32 MiB L3
+GEMM_SIZE = 512
 
 
 def steps_per_s(step, n: int) -> float:
@@ -27,23 +66,154 @@ def steps_per_s(step, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def bench_cached(n_basis: int, n: int, fused: bool) -> float:
+def cached_setup(
+    n_basis: int, fused: bool = True, reduced: bool = False, bf16: bool = False
+) -> tuple[Callable[[], None], Callable[[], torch.Tensor], torch.nn.Module]:
+    """-> (one optimiser step, the forward pass + loss alone, the trained head) on cached
+    (B, 512) features, batch 32, Adam."""
     torch.manual_seed(0)
     cfg = PolicyConfig(encoder="tiny", n_basis=n_basis)
     model = TrajectoryPolicy(build_encoder("tiny"), cfg)
-    feat_dim = 512  # the ResNet-18 feature size, as in training with a frozen R3M encoder
-    model.head = type(model.head)(feat_dim, cfg)
+    model.head = StreamPolicy(FEAT_DIM, cfg, reduced_basis=reduced, bf16=bf16)
     opt = torch.optim.Adam(model.head.parameters(), lr=1e-3, fused=fused)
-    feats, state, target = torch.randn(256, feat_dim), torch.randn(32, 22), torch.randn(32, 200, 22)
+    feats, state = torch.randn(256, FEAT_DIM), torch.randn(BATCH, 22)
+    target = torch.randn(BATCH, cfg.n_steps, 22)
 
-    def step():
-        idx = torch.randint(0, 256, (32,))
-        loss = torch.nn.functional.l1_loss(model(state, feature=feats[idx]), target)
+    def forward() -> torch.Tensor:
+        idx = torch.randint(0, 256, (BATCH,))
+        return torch.nn.functional.l1_loss(model(state, feature=feats[idx]), target)
+
+    def step() -> None:
+        loss = forward()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
 
-    return steps_per_s(step, n)
+    return step, forward, model.head
+
+
+def bench_cached(n_basis: int, n: int, fused: bool) -> float:
+    return steps_per_s(cached_setup(n_basis, fused)[0], n)
+
+
+class _WrittenElements(TorchDispatchMode):
+    """Counts the elements of every tensor written by a non-view op (the A of the model)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.elements = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        out = func(*args, **(kwargs or {}))
+        if not func.is_view:
+            for t in out if isinstance(out, tuple | list) else (out,):
+                if isinstance(t, torch.Tensor):
+                    self.elements += t.numel()
+        return out
+
+
+def traffic(forward: Callable[[], torch.Tensor], head: torch.nn.Module) -> dict[str, float]:
+    """Bytes per step by the counting model of the module docstring, and matmul FLOPs."""
+    params = sum(p.numel() for p in head.parameters() if p.requires_grad)
+    with _WrittenElements() as counter:
+        forward()
+    flops = FlopCounterMode(display=False)
+    with flops:
+        forward().backward()
+    head.zero_grad(set_to_none=True)
+    weights = BYTES * params * (1 + 2 + 7)
+    acts = BYTES * counter.elements * 4
+    return {
+        "params": params,
+        "activation_elems": counter.elements,
+        "mb_per_step": (weights + acts) / 1e6,
+        "weight_mb": weights / 1e6,
+        "activation_mb": acts / 1e6,
+        "gflop_per_step": flops.get_total_flops() / 1e9,
+    }
+
+
+def triad_gbs(a: torch.Tensor, b: torch.Tensor, c: torch.Tensor) -> float:
+    t0 = time.perf_counter()
+    torch.add(b, c, alpha=3.0, out=a)
+    return 3 * BYTES * a.numel() / (time.perf_counter() - t0) / 1e9
+
+
+def gemm_gflops(x: torch.Tensor, y: torch.Tensor) -> float:
+    t0 = time.perf_counter()
+    for _ in range(4):
+        torch.mm(x, y)
+    return 4 * 2 * x.shape[0] * x.shape[1] * y.shape[1] / (time.perf_counter() - t0) / 1e9
+
+
+def roofline(rounds: int, steps: int) -> dict:
+    """Interleaved rounds of (bandwidth, GEMM rate, steps/s of every variant) -> medians."""
+    options = {"": (False, False), "_reduced": (True, False), "_bf16": (False, True)}
+    options["_reduced_bf16"] = (True, True)
+    variants = {f"N{n}{tag}": (n, *opt) for n in (300, 30) for tag, opt in options.items()}
+    setups = {k: cached_setup(n, reduced=r, bf16=b) for k, (n, r, b) in variants.items()}
+    counts = {k: traffic(fwd, head) for k, (_, fwd, head) in setups.items()}
+    for step, _, _ in setups.values():
+        for _ in range(3):
+            step()
+    a, b, c = (torch.ones(TRIAD_ELEMS) for _ in range(3))
+    x, y = torch.randn(GEMM_SIZE, GEMM_SIZE), torch.randn(GEMM_SIZE, GEMM_SIZE)
+    triad_gbs(a, b, c), gemm_gflops(x, y)
+    bw, peak = [], []
+    sps: dict[str, list[float]] = {k: [] for k in variants}
+    load0 = os.getloadavg()[0]
+    for _ in range(rounds):
+        bw.append(statistics.median(triad_gbs(a, b, c) for _ in range(3)))
+        peak.append(gemm_gflops(x, y))
+        for k, (step, _, _) in setups.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step()
+            sps[k].append(steps / (time.perf_counter() - t0))
+    med = statistics.median
+    out = {
+        "rounds": rounds,
+        "steps_per_round": steps,
+        "triad_gbs": round(med(bw), 1),
+        "gemm512_gflops": round(med(peak), 1),
+        "loadavg_1min": [round(load0, 2), round(os.getloadavg()[0], 2)],
+    }
+    for k, cnt in counts.items():
+        mb, gf = cnt["mb_per_step"], cnt["gflop_per_step"]
+        bound = [g * 1e3 / mb for g in bw]
+        out[k] = {
+            "params": cnt["params"],
+            "mb_per_step": round(mb, 1),
+            "activation_mb": round(cnt["activation_mb"], 1),
+            "gflop_per_step": round(gf, 3),
+            "steps_per_s": round(med(sps[k]), 1),
+            "steps_per_s_best": round(max(sps[k]), 1),
+            "bound_steps_per_s": round(med(bound), 1),
+            "ratio": round(med(bd / s for bd, s in zip(bound, sps[k], strict=True)), 2),
+            "compute_bound_steps_per_s": round(med(p / gf for p in peak), 1),
+        }
+    return out
+
+
+def print_table(r: dict) -> None:
+    print(
+        f"training roofline, batch {BATCH}, cached features, fused Adam, {torch.get_num_threads()}"
+        f" threads; triad {r['triad_gbs']} GB/s, GEMM {r['gemm512_gflops']} GFLOP/s; medians "
+        f"of {r['rounds']} interleaved rounds (shared machine, 1-min load {r['loadavg_1min']})"
+    )
+    cols = ("variant", "params", "MB/step", "GFLOP", "steps/s", "best", "bound", "ratio", "compute")
+    print("{:<14}{:>10}{:>9}{:>8}{:>9}{:>8}{:>8}{:>7}{:>9}".format(*cols))
+    for k, v in r.items():
+        if isinstance(v, dict):
+            print(
+                f"{k:<14}{v['params']:>10}{v['mb_per_step']:>9}{v['gflop_per_step']:>8}"
+                f"{v['steps_per_s']:>9}{v['steps_per_s_best']:>8}{v['bound_steps_per_s']:>8}"
+                f"{v['ratio']:>7}{v['compute_bound_steps_per_s']:>9}"
+            )
+    print(
+        "bound: steps/s at the triad bandwidth; ratio: bound / steps/s; compute: steps/s at "
+        "the GEMM rate"
+    )
 
 
 def bench_in_loop(encoder: str, size: int, n: int, bf16: bool) -> float:
@@ -68,15 +238,24 @@ def bench_in_loop(encoder: str, size: int, n: int, bf16: bool) -> float:
 
 
 def main() -> None:
-    quick = "--quick" in sys.argv
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps and rounds")
+    parser.add_argument("--roofline", action="store_true", help="the roofline part only")
+    parser.add_argument("--rounds", type=int, default=None, help="roofline rounds (15; quick 5)")
+    args = parser.parse_args()
+    quick = args.quick
     torch.set_num_threads(2)
+    rounds = args.rounds or (5 if quick else 15)
+    roof = roofline(rounds, 4 if quick else 10)
+    print_table(roof)
+    if args.roofline:
+        print(json.dumps({"benchmark": "train_roofline", "batch": BATCH, **_machine(), **roof}))
+        return
     n = 20 if quick else 100
     out = {
         "benchmark": "train_steps_per_s",
         "batch": 32,
-        "threads": torch.get_num_threads(),
-        "torch": torch.__version__,
-        "cpu": platform.machine(),
+        **_machine(),
         "target_cached": 300,
     }
     for nb in (300, 30):
@@ -87,7 +266,16 @@ def main() -> None:
     out["resnet18_96px"] = round(bench_in_loop("resnet18", 96, m, bf16=False), 2)
     out["resnet18_96px_bf16"] = round(bench_in_loop("resnet18", 96, m, bf16=True), 2)
     out["resnet18_224px_bf16"] = round(bench_in_loop("resnet18", 224, max(2, m // 2), bf16=True), 2)
+    out["roofline"] = roof
     print(json.dumps(out))
+
+
+def _machine() -> dict:
+    return {
+        "threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "cpu": platform.machine(),
+    }
 
 
 if __name__ == "__main__":

@@ -74,10 +74,12 @@ def test_categorical_options_are_enums():
     categorical = {"task", "embodiment", "split", "source", "method", "device", "engine",
                    "gravity", "camera", "metric_scale", "anchor", "detector", "hand", "backend",
                    "arm_mode", "encoder", "similarity", "view", "side", "hand_method", "scale",
-                   "script", "name"}  # fmt: skip
-    # values that are not from a fixed list: a device or a file, a LeRobot feature name
+                   "script", "name", "precision"}  # fmt: skip
+    # values that are not from a fixed list: a device or a file, a LeRobot feature name, a
+    # torch device with its GPU index (auto | cpu | cuda | cuda:N, checked by its callback)
     free = {("deploy", "camera"), ("teleop", "camera"), ("teleop", "source"),
-            ("import-lerobot", "camera")}  # fmt: skip
+            ("import-lerobot", "camera"), ("train", "device"), ("predict", "device"),
+            ("experiment", "device")}  # fmt: skip
     for path, cmd in COMMANDS.items():
         for p in cmd.params:
             if p.name in categorical and (path[-1], p.name) not in free:

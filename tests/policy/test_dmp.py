@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -267,3 +268,70 @@ def test_bad_types_raise_type_error(fn) -> None:
         fn([[0.0] * 4] * 2, y0, w)
     with pytest.raises(TypeError, match="n_steps must be an int"):
         fn(y0, y0, w, n_steps=200.0)
+
+
+@pytest.mark.parametrize(("n_basis", "n_steps"), [(300, 200), (30, 200), (300, 57), (4, 9)])
+def test_reduced_basis_is_orthonormal_and_reproduces_the_operator(
+    n_basis: int, n_steps: int
+) -> None:
+    v, k = dmp.reduced_basis(n_basis, n_steps=n_steps)
+    rank = dmp.reduced_rank(n_basis, n_steps=n_steps)
+    assert v.shape == (n_basis, rank) and k.shape == (n_steps, rank)
+    assert rank <= min(n_basis, n_steps - 1)  # M = L diag(x) Phi, L is (T, T-1)
+    assert np.abs(v.T @ v - np.eye(rank)).max() < 1e-12
+    m, _, _ = dmp._operators_f64(n_basis, n_steps, 1.0, 1.0, 15.0)
+    assert np.linalg.norm(m - k @ v.T, 2) <= 1.01 * dmp.REDUCED_RTOL * np.linalg.norm(m, 2)
+    if n_basis == 300 and n_steps == 200:
+        assert rank < 150  # the point: far fewer numbers per DoF than N = 300
+
+
+@pytest.mark.parametrize("n_basis", [300, 30])
+def test_reduced_rollout_equals_full_rollout(n_basis: int) -> None:
+    y0, goal, weights, dy0 = _inputs(3, 22, n_basis)
+    coeffs = dmp.project_weights(weights, tau=1.3)
+    assert coeffs.shape == (3, 22, dmp.reduced_rank(n_basis, tau=1.3))
+    got = dmp.rollout_reduced(y0, goal, coeffs, dy0, n_basis=n_basis, tau=1.3)
+    assert got.dtype == F64 and got.is_contiguous()
+    assert _rel_err(got, rollout(y0, goal, weights, dy0, tau=1.3)) < 1e-9
+    assert torch.equal(got[:, 0], y0)
+    # float32: as close to the float64 truth as the full closed form is.
+    y0, goal, weights, dy0 = _inputs(4, 22, n_basis, dtype=F32, weight_scale=30.0)
+    truth = rollout_reference(y0.double(), goal.double(), weights.double(), dy0.double())
+    coeffs = dmp.project_weights(weights)
+    assert coeffs.dtype == F32
+    assert _rel_err(dmp.rollout_reduced(y0, goal, coeffs, dy0, n_basis=n_basis), truth) < 2e-6
+
+
+def test_reduced_rollout_gradients_match_full() -> None:
+    y0, goal, weights, dy0 = _inputs(2, 22, 300, seed=2)
+    grad_out = torch.randn(2, 200, 22, dtype=F64, generator=torch.Generator().manual_seed(3))
+    full = [t.clone().requires_grad_() for t in (y0, goal, weights, dy0)]
+    rollout(*full).backward(grad_out)
+    red = [t.clone().requires_grad_() for t in (y0, goal, dmp.project_weights(weights), dy0)]
+    dmp.rollout_reduced(*red, n_basis=300).backward(grad_out)
+    for i in (0, 1, 3):
+        assert _rel_err(red[i].grad, full[i].grad) < 1e-9
+    # d/dc = V^T d/dw: the full gradient seen through the orthonormal basis.
+    assert _rel_err(red[2].grad, dmp.project_weights(full[2].grad)) < 1e-9
+
+
+def test_reduced_rollout_gradcheck() -> None:
+    y0, goal, _, dy0 = _inputs(2, 3, 4, seed=1)
+    rank = dmp.reduced_rank(4, n_steps=9, tau=0.8)
+    coeffs = 3.0 * torch.randn(2, 3, rank, dtype=F64, generator=torch.Generator().manual_seed(5))
+    args = tuple(t.clone().requires_grad_() for t in (y0, goal, coeffs, dy0))
+
+    def fn(a: torch.Tensor, b: torch.Tensor, c: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        return dmp.rollout_reduced(a, b, c, d, n_basis=4, n_steps=9, tau=0.8)
+
+    assert torch.autograd.gradcheck(fn, args, eps=1e-6, atol=1e-7, rtol=1e-6)
+
+
+def test_reduced_rollout_refuses_wrong_rank_and_rtol() -> None:
+    y0, goal, weights, _ = _inputs(2, 4, 30)
+    with pytest.raises(ValueError, match=r"coeffs must have r = \d+ coordinates"):
+        dmp.rollout_reduced(y0, goal, weights, n_basis=30)
+    with pytest.raises(ValueError, match="rtol"):
+        dmp.reduced_rank(30, rtol=0.0)
+    with pytest.raises(TypeError, match="floating-point"):
+        dmp.project_weights(weights.long())

@@ -65,3 +65,48 @@ def test_a_policy_saved_before_cameras_were_named_learned_from_the_front_camera(
     d.pop("camera")
     d.pop("camera_pose")
     assert from_dict(PolicyConfig, d).camera == "front"
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_reduced_basis_stream_equals_the_full_one(dtype):
+    from videodex.policy.networks import NDPStream, StreamPolicy
+
+    torch.manual_seed(0)
+    cfg = PolicyConfig(n_basis=300, hidden=64)
+    full = NDPStream(40, 16, cfg).to(dtype)
+    reduced = full.reduced()
+    h, y0 = torch.randn(5, 40, dtype=dtype), torch.randn(5, 16, dtype=dtype)
+    want, got = full(h, y0), reduced(h, y0)
+    assert got.shape == (5, cfg.n_steps, 16) and got.dtype == dtype
+    err = ((got - want).abs().max() / want.abs().max()).item()
+    assert err < (1e-9 if dtype == torch.float64 else 2e-6), err
+    n_full = sum(p.numel() for p in full.parameters())
+    assert sum(p.numel() for p in reduced.parameters()) < 0.6 * n_full
+    with pytest.raises(ValueError, match="already"):
+        reduced.reduced()
+    # a fresh reduced head trains like any other: gradients reach every parameter
+    head = StreamPolicy(2, PolicyConfig(n_basis=30, hidden=32, n_steps=50), reduced_basis=True)
+    state = torch.randn(3, 22)
+    out = head(torch.randn(3, 2), state)
+    assert out.shape == (3, 50, 22)
+    torch.testing.assert_close(out[:, 0], state)
+    out.abs().mean().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in head.parameters())
+
+
+def test_bf16_stream_stays_close_and_keeps_float32_state():
+    from videodex.policy.networks import NDPStream
+
+    torch.manual_seed(0)
+    cfg = PolicyConfig(n_basis=30, hidden=64, n_steps=50)
+    full = NDPStream(40, 16, cfg)
+    half = NDPStream(40, 16, cfg, bf16=True)
+    half.load_state_dict(full.state_dict())
+    h, y0 = torch.randn(5, 40), torch.randn(5, 16)
+    want, got = full(h, y0), half(h, y0)
+    assert got.dtype == torch.float32 and torch.equal(got[:, 0], y0)
+    assert ((got - want).abs().max() / want.abs().max()).item() < 1e-2
+    got.abs().mean().backward()
+    assert all(
+        p.dtype == torch.float32 and p.grad.dtype == torch.float32 for p in half.parameters()
+    )

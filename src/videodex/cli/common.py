@@ -233,6 +233,51 @@ def workers_option(default: str | None = None) -> Any:
 WorkersOpt = Annotated[int, workers_option()]
 
 
+# ------------------------------------------------------ where networks run (device, precision)
+# `--device` and `--precision` of the commands that train or run a policy (train, predict,
+# experiment): one definition, one meaning (`videodex.policy.device`, the one resolver).
+def _device_value(value: str) -> str:
+    from videodex.policy.device import parse_device
+
+    try:
+        return parse_device(value).value
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from None
+
+
+DeviceOpt = Annotated[
+    str,
+    typer.Option(
+        metavar="[auto|cpu|cuda|cuda:N]",
+        callback=_device_value,
+        help="where the networks run: auto (the GPU when torch sees one, else cpu) | cpu | "
+        "cuda | cuda:N; a GPU this machine lacks is refused before any work",
+    ),
+]
+Precision = choice("videodex.policy.device", "Precision")
+PrecisionOpt = Annotated[
+    Precision,
+    typer.Option(
+        help="the networks' arithmetic: auto (bf16 on a GPU that has it and on a CPU with "
+        "avx512_bf16 / amx_bf16, else fp32) | fp32 | bf16 (autocast of the encoder)"
+    ),
+]
+
+
+def resolve_compute(device: str, precision: str) -> Any:
+    """The resolved `videodex.policy.device.Compute` of --device / --precision, printed once on
+    stderr (stdout stays for results and --json); a device or precision this machine lacks is
+    refused in one line (`fail`)."""
+    from videodex.policy.device import DeviceError, resolve
+
+    try:
+        compute = resolve(device, str(precision))
+    except DeviceError as e:
+        fail(f"--{e.what} {e.value}: {e.reason}")
+    typer.echo(f"compute: {compute}", err=True)
+    return compute
+
+
 # ------------------------------------------------------------------------------ output
 def emit_json(obj: Any) -> None:
     """One JSON object on stdout (--json): nothing else goes to stdout."""

@@ -67,6 +67,8 @@ def experiment(
     oracle: Annotated[
         bool, typer.Option(help="efficiency: add the oracle row (true object position)")
     ] = False,
+    device: common.DeviceOpt = "auto",
+    precision: common.PrecisionOpt = "auto",
     engine: common.EngineOpt = "local",
     address: Annotated[
         str | None,
@@ -95,6 +97,7 @@ def experiment(
         return
     if name is None:
         fail(f"name an experiment: {NAMES} (or --list-cache)")
+    compute = common.resolve_compute(device, precision)  # refused here, before any work
     from videodex.experiments.run import resolve_scale, run_table
     from videodex.experiments.tables import TABLES
 
@@ -109,7 +112,7 @@ def experiment(
         from videodex.experiments.stages import StageCache
 
         task = task_tuple[0] if task_tuple else Task.PLACE
-        ctx = Context(StageCache(cache_root), sc, (task,))
+        ctx = Context(StageCache(cache_root), sc, (task,), compute)
         l1 = run_figure6(ctx, out, task, n_demos=4 if quick else 20)
         if as_json:
             common.emit_json({"report": str(out / "figure6.md"), "l1": l1})
@@ -124,7 +127,8 @@ def experiment(
         try:
             res = run_efficiency(out, sc, scale_name, cache_root=cache_root, tasks=task_tuple,
                                  counts=tuple(demos) if demos else None,
-                                 rows=tuple(rows) if rows else None, oracle=oracle)  # fmt: skip
+                                 rows=tuple(rows) if rows else None, oracle=oracle,
+                                 compute=compute)  # fmt: skip
         except ValueError as e:  # a row label or count the study does not know
             fail(str(e))
         for line in markdown(res)[8:]:
@@ -134,7 +138,7 @@ def experiment(
     records = run_table(TABLES[name], out, sc, cache_root=cache_root,
                         weights=_weights(weights), tasks=task_tuple,
                         rows=tuple(rows) if rows else None, engine=str(engine),
-                        address=address)  # fmt: skip
+                        address=address, compute=compute)  # fmt: skip
     _print(records, out / "report.md", as_json)
 
 

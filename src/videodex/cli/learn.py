@@ -10,10 +10,9 @@ import typer
 
 from videodex.cli import common
 from videodex.cli.common import ALLOW_MIXED, fail
-from videodex.policy.config import Device, Method
+from videodex.policy.config import Method
 
 Encoder = common.choice("videodex.policy.encoders.base", "EncoderName")
-DeviceOpt = Annotated[Device, typer.Option(help="where the network runs")]
 
 
 def train(
@@ -42,8 +41,11 @@ def train(
     batch_size: Annotated[int, typer.Option(min=1, help="episodes per step")] = 32,
     lr: Annotated[float, typer.Option(help="Adam learning rate, in (0, 1)")] = 1e-3,
     seed: Annotated[int, typer.Option(help="initialisation and batch order")] = 0,
-    device: DeviceOpt = Device.AUTO,
-    bf16: Annotated[bool, typer.Option(help="bf16 autocast (CUDA)")] = False,
+    device: common.DeviceOpt = "auto",
+    precision: common.PrecisionOpt = "auto",
+    bf16: Annotated[
+        bool | None, typer.Option("--bf16/--no-bf16", hidden=True, help="old --precision bf16")
+    ] = None,
     smoke: Annotated[
         bool, typer.Option(help="2 x 3 steps, tiny encoder: the real path, fast")
     ] = False,
@@ -58,6 +60,7 @@ def train(
 
     if finetune is None and pretrain is None:
         fail("give --pretrain and/or --finetune")
+    compute = common.resolve_compute(device, _old_bf16(bf16, str(precision)))  # before any work
     common.out_folder(out)
     if finetune is not None:
         common.check_sources(finetune, "robot", allow_mixed_sources, "fine-tuning on")
@@ -82,8 +85,8 @@ def train(
         lr=lr,
         seed=seed,
         freeze_encoder=freeze_encoder,
-        bf16=bf16,
-        device=device,
+        bf16=compute.bf16,
+        device=compute.device,  # what ran, saved with the checkpoint
         smoke=smoke,
         aug_views=1 if smoke else 4,
     )
@@ -98,6 +101,18 @@ def train(
             }
         )
     )
+
+
+def _old_bf16(bf16: bool | None, precision: str) -> str:
+    """--precision, from the deprecated --bf16 / --no-bf16 where given (with a warning)."""
+    if bf16 is None:
+        return precision
+    old, new = ("--bf16", "bf16") if bf16 else ("--no-bf16", "fp32")
+    typer.secho(f"warning: `train {old}` is deprecated, use --precision {new} (the old name "
+                "goes in the next release)", fg=typer.colors.YELLOW, err=True)  # fmt: skip
+    if precision not in ("auto", new):
+        fail(f"{old}: contradicts --precision {precision}")
+    return new
 
 
 def _state(text: str, dim: int):
@@ -125,7 +140,7 @@ def predict(
     ] = None,
     out: Annotated[Path | None, typer.Option(help="write the trajectory (.npy or .npz)")] = None,
     plot: Annotated[Path | None, typer.Option(help="write a PNG plot of the trajectory")] = None,
-    device: DeviceOpt = Device.AUTO,
+    device: common.DeviceOpt = "auto",
 ) -> None:
     """Predict the 200-step trajectory for a first image (JSON: final wrist and hand, files)."""
     import numpy as np

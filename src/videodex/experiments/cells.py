@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from videodex.data.metrics import wilson_interval
 from videodex.data.trajectory import Task
@@ -16,17 +16,23 @@ from videodex.experiments.recipe import EncoderInit, Learner, Recipe, Scale
 from videodex.policy.config import METHODS, PolicyConfig, TrainConfig
 from videodex.robots.cameras import camera_pose
 
+if TYPE_CHECKING:
+    from videodex.policy.device import Compute
+
 SPLITS = ("train", "test")
 
 
 @dataclasses.dataclass(frozen=True)
 class Context:
     """Where stages live and how big they are. visual_tasks: the human corpora the in-project
-    visual prior is pretrained on (one encoder for a whole table)."""
+    visual prior is pretrained on (one encoder for a whole table). compute: the resolved device
+    and precision of every torch stage (visual prior, training and its frozen features, the
+    evaluation's predictor)."""
 
     cache: StageCache
     scale: Scale
     visual_tasks: tuple[Task, ...]
+    compute: Compute = dataclasses.field(default_factory=stages.default_compute)
 
 
 def encoder_weights(ctx: Context, recipe: Recipe) -> tuple[str | None, str]:
@@ -35,7 +41,8 @@ def encoder_weights(ctx: Context, recipe: Recipe) -> tuple[str | None, str]:
         return recipe.encoder_weights, "auto"
     if recipe.encoder_init is EncoderInit.RANDOM:
         return None, "auto"
-    path = stages.visual_prior(ctx.cache, ctx.scale, ctx.visual_tasks, recipe.encoder)
+    path = stages.visual_prior(ctx.cache, ctx.scale, ctx.visual_tasks, recipe.encoder,
+                               compute=ctx.compute)  # fmt: skip
     return str(path), "videodex"
 
 
@@ -65,10 +72,12 @@ def train_policy(ctx: Context, recipe: Recipe, task: Task, seed: int) -> Path:
         "steps": [scale.pretrain_steps, scale.finetune_steps],
         "image": scale.image_size,
         "frozen": scale.freeze_encoder,
+        **stages.compute_key(ctx.compute),
     }
-    if recipe.learner is Learner.CQL:
+    if recipe.learner is Learner.CQL:  # d3rlpy runs fp32 whatever the precision: device only
+        cql_key = {k: v for k, v in key.items() if k != "precision"}
         return ctx.cache.run(
-            "cql", key, lambda out: _train_cql(ctx, recipe, robot, seed, weights, fmt, out)
+            "cql", cql_key, lambda out: _train_cql(ctx, recipe, robot, seed, weights, fmt, out)
         )
 
     spec = METHODS[recipe.method]
@@ -88,7 +97,8 @@ def train_policy(ctx: Context, recipe: Recipe, task: Task, seed: int) -> Path:
         finetune_steps=scale.finetune_steps,
         seed=seed,
         freeze_encoder=scale.freeze_encoder,
-        device="auto",
+        device=ctx.compute.device,
+        bf16=ctx.compute.bf16,
         log_every=max(1, min(50, scale.finetune_steps // 4)),
         ckpt_every=max(1, min(500, scale.pretrain_steps + scale.finetune_steps)),
     )
@@ -117,20 +127,23 @@ def _train_cql(
         encoder_weights=weights,
         encoder_weights_format=fmt,
         image_size=ctx.scale.image_size,
+        device=ctx.compute.device,
     )
     cql.train_cql(robot, out / "cql", cfg)
     return {"steps": steps}
 
 
-def load_predictor(recipe: Recipe, path: Path):
-    """A Predictor for a trained policy (any learner)."""
+def load_predictor(recipe: Recipe, path: Path, compute: Compute | None = None):
+    """A Predictor for a trained policy (any learner) on `compute`'s device and precision
+    (default: `stages.default_compute()`; CQL's runs fp32)."""
+    compute = compute or stages.default_compute()
     if recipe.learner is Learner.CQL:
         from videodex.policy import cql
 
-        return cql.CQLPredictor.load(path / "cql")
+        return cql.CQLPredictor.load(path / "cql", compute.device)
     from videodex.policy.predictor import PolicyPredictor
 
-    return PolicyPredictor.load(path)
+    return PolicyPredictor.load(path, compute.device, compute.precision)
 
 
 def evaluate_policy(
@@ -149,14 +162,15 @@ def evaluate_policy(
         "episodes": ctx.scale.eval_episodes,
         "eval_seed": EVAL_SEED,
         "camera": recipe.camera.value,
+        **stages.compute_key(ctx.compute),
     }
 
     def make(out: Path) -> dict[str, Any]:
         if recipe.oracle:  # the episodes' true object positions beside the image
             pred = oracle.eval_predictor(recipe, policy, task, split, ctx.scale.eval_episodes,
-                                         EVAL_SEED)  # fmt: skip
+                                         EVAL_SEED, device=ctx.compute.device)  # fmt: skip
         else:
-            pred = load_predictor(recipe, policy)
+            pred = load_predictor(recipe, policy, ctx.compute)
         res = evaluate(pred, task, split, ctx.scale.eval_episodes, ctx.scale.workers, EVAL_SEED,
                        embodiment=recipe.embodiment, out_dir=out, videos=videos,
                        name=recipe.method.value, camera=recipe.camera.value)  # fmt: skip

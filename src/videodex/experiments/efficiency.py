@@ -32,8 +32,10 @@ from videodex.experiments.cache import StageCache
 from videodex.experiments.cells import Context, evaluate_policy
 from videodex.experiments.recipe import ConfigError, Recipe, Scale
 from videodex.experiments.report import figure_png, say
+from videodex.experiments.stages import default_compute
 from videodex.geometry.workspace import WristAnchor
 from videodex.policy.config import Method
+from videodex.policy.device import Compute
 from videodex.robots.cameras import PolicyCamera
 
 log = logging.getLogger(__name__)
@@ -117,9 +119,11 @@ def run_efficiency(
     rows: tuple[str, ...] | None = None,
     oracle: bool = False,
     keep_going: bool = True,
+    compute: Compute | None = None,
 ) -> dict[str, Any]:
     """Run the study (module docstring) into `out`: results.json, report.md, efficiency.png.
-    Returns the results dict."""
+    compute: the resolved device and precision of every torch stage (default the device auto
+    picks, fp32), recorded in results.json. Returns the results dict."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     use_tasks = tuple(Task(t) for t in (tasks or EFFICIENCY_TASKS))
@@ -139,7 +143,8 @@ def run_efficiency(
         if max(use_counts) > scale.demos_for(task):
             raise ConfigError(f"{task.value}: {max(use_counts)} demos asked, the scale collects "
                               f"{scale.demos_for(task)}")  # fmt: skip
-    ctx = Context(StageCache(cache_root or out.parent / "cache"), scale, use_tasks)
+    ctx = Context(StageCache(cache_root or out.parent / "cache"), scale, use_tasks,
+                  compute or default_compute())  # fmt: skip
     t0 = time.perf_counter()
     points: list[Point] = []
     for task in use_tasks:
@@ -160,8 +165,8 @@ def run_efficiency(
                         raise
                     p.error = f"{type(e).__name__}: {e}"
                     log.exception("efficiency %s %s %d failed", label, task.value, count)
-                _write(out, scale, scale_name, points, time.perf_counter() - t0)
-    return _write(out, scale, scale_name, points, time.perf_counter() - t0)
+                _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute)
+    return _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute)
 
 
 def differences(points: list[Point]) -> list[dict[str, Any]]:
@@ -180,9 +185,10 @@ def differences(points: list[Point]) -> list[dict[str, Any]]:
     return out
 
 
-def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], seconds: float
-           ) -> dict[str, Any]:  # fmt: skip
-    results = {"scale": scale_name, "scale_config": scale.to_dict(), "split": SPLIT,
+def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], seconds: float,
+           compute: Compute) -> dict[str, Any]:  # fmt: skip
+    results = {"scale": scale_name, "scale_config": scale.to_dict(),
+               "compute": compute.to_dict(), "split": SPLIT,
                "points": [p.to_dict() for p in points], "differences": differences(points),
                "wall_s": seconds}  # fmt: skip
     atomic_write_json(out / "results.json", results)

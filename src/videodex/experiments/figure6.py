@@ -60,24 +60,26 @@ def _predictors(ctx: Context, recipe: Recipe, task: Task, seed: int):
         image_size=ctx.scale.image_size,
     )
     tcfg = TrainConfig(method=Method.VIDEODEX, pretrain_steps=ctx.scale.pretrain_steps,
-                       finetune_steps=0, seed=seed,
-                       freeze_encoder=ctx.scale.freeze_encoder)  # fmt: skip
+                       finetune_steps=0, seed=seed, freeze_encoder=ctx.scale.freeze_encoder,
+                       device=ctx.compute.device, bf16=ctx.compute.bf16)  # fmt: skip
     key = {"human": human.parent.name, "task": task.value, "seed": seed,
            "steps": ctx.scale.pretrain_steps, "weights": str(weights), "image": pcfg.image_size,
-           "frozen": ctx.scale.freeze_encoder}  # fmt: skip
+           "frozen": ctx.scale.freeze_encoder, **stages.compute_key(ctx.compute)}  # fmt: skip
     prior = ctx.cache.run(
         "action-prior-only",
         key,
         lambda out: {"loss": train(tcfg, pcfg, out, pretrain=human).final_loss},
     )
-    action_prior = PolicyPredictor.load(prior / "policy.pt")
+    action_prior = PolicyPredictor.load(prior / "policy.pt", ctx.compute.device,
+                                        ctx.compute.precision)  # fmt: skip
     # the visual prior alone: same encoder, heads as initialised, the same normaliser
     import torch
 
     torch.manual_seed(seed)
     enc = build_encoder(pcfg.encoder, weights, weights_format=fmt)
     stats = merge_stats([TrajectoryStore(human).stats(), TrajectoryStore(robot).stats()])
-    visual_only = PolicyPredictor(TrajectoryPolicy(enc, pcfg), stats, pcfg)
+    visual_only = PolicyPredictor(TrajectoryPolicy(enc, pcfg), stats, pcfg, ctx.compute.device,
+                                  precision=ctx.compute.precision)  # fmt: skip
     return action_prior, visual_only
 
 
@@ -98,7 +100,8 @@ def run_figure6(
         "visual prior only": visual_only.predict_batch(images, starts),
     }
     l1 = {k: _l1(p, truth) for k, p in preds.items()}
-    atomic_write_json(out / "figure6.json", {"task": task.value, "n_demos": len(truth), "l1": l1})
+    atomic_write_json(out / "figure6.json", {"task": task.value, "n_demos": len(truth), "l1": l1,
+                                             "compute": ctx.compute.to_dict()})  # fmt: skip
     atomic_write_bytes(out / "figure6.png", _plot(preds, truth, recipe.embodiment))
     lines = [f"# Figure 6: predictions before any robot data ({task.value}, test objects)", "",
              "Mean L1 distance per step to the robot demos' trajectories (lower is closer):", "",

@@ -114,13 +114,20 @@ def train_oracle_policy(
 
 
 def eval_predictor(
-    recipe: Recipe, policy: Path, task: Task, split: str, episodes: int, seed: int
+    recipe: Recipe,
+    policy: Path,
+    task: Task,
+    split: str,
+    episodes: int,
+    seed: int,
+    *,
+    device: str = "auto",
 ) -> OraclePredictor:
-    """An OraclePredictor for the `episodes` seeded `split` episodes that `sim.evaluate.evaluate`
-    draws with `seed` (the same `make_episodes` call)."""
+    """An OraclePredictor on `device` for the `episodes` seeded `split` episodes that
+    `sim.evaluate.evaluate` draws with `seed` (the same `make_episodes` call); fp32."""
     from videodex.policy.oracle import OraclePredictor
     from videodex.sim.tasks import make_episodes
 
     eps = make_episodes(task, split, recipe.embodiment, episodes, seed)
     extras, starts = episodes_oracle_inputs(eps, task)
-    return OraclePredictor.load(policy, extras, starts)
+    return OraclePredictor.load(policy, extras, starts, device=device)

@@ -17,7 +17,9 @@ from videodex.experiments import report
 from videodex.experiments.cache import StageCache
 from videodex.experiments.cells import Context, run_cell
 from videodex.experiments.recipe import SCALES, ConfigError, Scale
+from videodex.experiments.stages import default_compute
 from videodex.experiments.tables import TABLES, Table, recipe_for
+from videodex.policy.device import Compute
 
 log = logging.getLogger(__name__)
 
@@ -56,12 +58,15 @@ def run_table(
     diagnose: bool = True,
     engine: str = "local",
     address: str | None = None,
+    compute: Compute | None = None,
 ) -> list[CellRecord]:
     """Run every cell of `table` (optionally only some tasks / row labels) and write its report
     under `out`. Stages are cached under `cache_root` (default `out/../cache`), shared between
     tables. keep_going: a failing cell is recorded with its error and the others still run.
     engine: "local" (cells one after another here) or "ray" (cells as Ray tasks, joined at
-    `address` or a local instance: `videodex.experiments.ray_cells`)."""
+    `address` or a local instance: `videodex.experiments.ray_cells`). compute: the resolved
+    device and precision of every torch stage (`videodex.policy.device.resolve`; default the
+    device auto picks, fp32), recorded in config.json."""
     table = TABLES[table] if isinstance(table, str) else table
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -76,13 +81,14 @@ def run_table(
     if rows is not None and len(use_rows) != len(set(rows)):
         raise ConfigError(f"{table.name}: rows {rows} not all in {[r.label for r in table.rows]}")
     # one visual prior for every table: pretrained on the human corpora of all seven tasks
-    ctx = Context(cache, scale, visual_tasks or PAPER_TASKS)
+    ctx = Context(cache, scale, visual_tasks or PAPER_TASKS, compute or default_compute())
     weights = weights or {}
     records: list[CellRecord] = []
     t0 = time.perf_counter()
     atomic_write_json(out / "config.json", {"table": table.name, "scale": scale.to_dict(),
                                             "weights": weights, "tasks": [t.value for t in use_tasks],
-                                            "rows": [r.label for r in use_rows]})  # fmt: skip
+                                            "rows": [r.label for r in use_rows],
+                                            "compute": ctx.compute.to_dict()})  # fmt: skip
     jobs: list[tuple[CellRecord, Any, Task, str]] = []
     for row in use_rows:
         for task in use_tasks:

@@ -15,7 +15,7 @@ import dataclasses
 import json
 import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from videodex.experiments.cache import StageCache
 from videodex.experiments.recipe import EncoderInit, Learner, Recipe, Scale
 from videodex.geometry.workspace import WristAnchor
 from videodex.robots.cameras import DEFAULT_CAMERA, PolicyCamera, camera_pose
+
+if TYPE_CHECKING:  # a top-level import would enter every stage's code digest (versions.py)
+    from videodex.policy.device import Compute
 
 log = logging.getLogger(__name__)
 
@@ -232,8 +235,45 @@ def constrained(cache: StageCache, robot: Path, per_object: int) -> Path:
 
 
 # ------------------------------------------------------------------ learning
-def visual_prior(cache: StageCache, scale: Scale, tasks: tuple[Task, ...], encoder: str) -> Path:
-    """An R3M-style encoder pretrained in the project on the human corpora of `tasks`."""
+def default_compute() -> Compute:
+    """What a caller gets without choosing: the device auto picks, in fp32 (the components' own
+    default, `TrainConfig.bf16 = False`). `videodex experiment --precision auto` opts into bf16."""
+    from videodex.policy.device import Device, Precision, resolve
+
+    return resolve(Device.AUTO, Precision.FP32)
+
+
+def compute_key(compute: Compute) -> dict[str, str]:
+    """The part of a torch stage's key (visual prior, policy, evaluation) that the device and
+    precision decide.
+
+    Both enter it. The precision changes the numbers: bf16 autocast keeps 8 bits of every encoder
+    activation's mantissa, so a bf16 policy is another policy. So does the device's type: CPU and
+    CUDA run other kernels (cuDNN's convolution algorithms, other reduction orders), so one seed
+    trains other weights. The GPU's index does not: cuda:0 and cuda:1 of a machine run the same
+    kernels, and a cache is shared between them. Each entry is left out at its default (cpu,
+    fp32): a CPU fp32 run asks for the keys made before device and precision entered them, and
+    existing caches stay valid (tests/experiments/test_device.py checks it).
+    """
+    out = {}
+    if compute.device_type != "cpu":
+        out["device"] = compute.device_type
+    if compute.precision.value != "fp32":
+        out["precision"] = compute.precision.value
+    return out
+
+
+def visual_prior(
+    cache: StageCache,
+    scale: Scale,
+    tasks: tuple[Task, ...],
+    encoder: str,
+    *,
+    compute: Compute | None = None,
+) -> Path:
+    """An R3M-style encoder pretrained in the project on the human corpora of `tasks`, on
+    `compute`'s device and precision (default: `default_compute()`)."""
+    compute = compute or default_compute()
     from videodex.experiments import visual_data
     from videodex.policy import visual_pretrain
 
@@ -244,14 +284,16 @@ def visual_prior(cache: StageCache, scale: Scale, tasks: tuple[Task, ...], encod
         "encoder": encoder,
         "steps": scale.visual_steps,
         "image": scale.image_size,
+        **compute_key(compute),
     }
 
     def make(out: Path) -> dict[str, Any]:
         specs = visual_data.find_videos([corpus_paths(c)[0] for c in corpora])
         frames = visual_data.load_clip_frames(specs, image_size=scale.image_size)
         cfg = visual_pretrain.VisualPretrainConfig(
-            encoder=encoder, steps=scale.visual_steps, image_size=scale.image_size
-        )
+            encoder=encoder, steps=scale.visual_steps, image_size=scale.image_size,
+            device=compute.device, bf16=compute.bf16,
+        )  # fmt: skip
         res = visual_pretrain.pretrain_visual(frames, out / "visual", cfg)
         return _plain(res)
 

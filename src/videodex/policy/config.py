@@ -12,6 +12,7 @@ from typing import Any
 
 from videodex.data.trajectory import N_STEPS, WRIST_DIM, Embodiment
 from videodex.errors import VideodexError
+from videodex.policy.device import Device, Precision  # importable from here too, as before
 
 
 class ConfigError(VideodexError, ValueError):
@@ -49,19 +50,6 @@ METHODS: dict[Method, MethodSpec] = {
     Method.VIDEODEX_OPEN: MethodSpec(Architecture.OPEN, True, "VideoDex with an MLP head"),
     Method.VIDEODEX_SINGLE: MethodSpec(Architecture.NDP_SINGLE, True, "one NDP for wrist+hand"),
 }
-
-
-class Device(enum.StrEnum):
-    AUTO = "auto"
-    CPU = "cpu"
-    CUDA = "cuda"
-
-    def resolve(self) -> str:
-        if self is Device.AUTO:
-            import torch
-
-            return "cuda" if torch.cuda.is_available() else "cpu"
-        return self.value
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,7 +106,10 @@ class TrainConfig:
     freeze_encoder: bool = True  # frozen: features are cached once (with augmented views)
     augment: bool = True
     aug_views: int = 4  # augmented views per image cached for a frozen encoder
-    bf16: bool = False  # bf16 autocast of the encoder (CPU and CUDA)
+    # bf16 autocast of the encoder (CPU and CUDA) and where training runs ("auto", "cpu",
+    # "cuda", "cuda:N"); the command line and the experiments resolve both first
+    # (`videodex.policy.device.resolve`), so a saved config holds what ran (e.g. cuda:0, True)
+    bf16: bool = False
     device: Device = Device.AUTO
     ckpt_every: int = 500
     log_every: int = 25
@@ -146,6 +137,11 @@ class TrainConfig:
     @property
     def spec(self) -> MethodSpec:
         return METHODS[self.method]
+
+    @property
+    def precision(self) -> Precision:
+        """fp32 or bf16 (`bf16` as a `Precision`)."""
+        return Precision.BF16 if self.bf16 else Precision.FP32
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

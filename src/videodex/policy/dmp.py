@@ -28,6 +28,19 @@ where ``a_g`` is the step response to the goal and ``a_d`` the response to the i
 The forward pass is a single matrix product; the operators are cached per
 ``(N, n_steps, a_x, tau, alpha_z, dtype, device)``.
 
+Reduced basis. ``M (T, N)`` has rank at most ``T - 1`` (199 for the paper's N = 300), and its
+singular values fall fast (N = 300: 108 above ``1e-7 * s_1``, 133 above ``1e-9 * s_1``). With
+the SVD ``M = U S V^T`` truncated to the ``r`` singular values above ``rtol * s_1``, a weight
+vector acts on the trajectory only through its ``r`` coordinates ``c = V^T w``:
+
+    M w = K c + E w,   K = U_r S_r (T, r),   ||E||_2 <= rtol * ||M||_2
+
+:func:`rollout_reduced` integrates from ``c`` (``K c`` instead of ``M w``), and
+:func:`project_weights` maps ``w`` to ``c``: ``rollout_reduced(project_weights(w))`` equals
+``rollout(w)`` to float rounding. Because ``V`` has orthonormal columns, isotropic weights map to
+isotropic coordinates of the same variance: a head that outputs ``c`` directly (``r`` numbers per
+DoF instead of ``N``) starts from the same distribution of trajectories.
+
 Units: whatever ``y`` is measured in (m, rad, ...); ``tau`` and ``dt`` in seconds, ``dy0`` in
 units of ``y`` per second.
 """
@@ -52,6 +65,10 @@ DEFAULT_N_STEPS = 200
 DENORMAL_CUTOFF = 1e-30
 """Basis and operator entries with magnitude below this are set to exactly 0: denormal floats
 slow CPU matrix products several-fold, and such entries change no result measurably."""
+
+REDUCED_RTOL = 1e-9
+"""Singular values of ``M`` below this fraction of the largest are dropped by the reduced basis
+(far below float32 rounding, 6e-8; N = 300 keeps r = 133 of 200, N = 30 keeps 28)."""
 
 _OPERATOR_CACHE_SIZE = 64
 
@@ -88,12 +105,109 @@ def rollout(
         ValueError: shapes disagree, ``n_steps < 2``, ``N < 1`` or a constant is not positive.
     """
     _validate(y0, goal, weights, dy0, alpha_z=alpha_z, a_x=a_x, tau=tau, n_steps=n_steps)
-    batch, dof, n_basis = weights.shape
+    n_basis = weights.shape[-1]
     m, a_g, a_d = _operators(
         n_basis, n_steps, float(a_x), float(tau), float(alpha_z), weights.dtype, weights.device
     )
-    # s[b*d, t] = a_g[t] + sum_i M[t, i] w[b, d, i]: the whole forcing term in one GEMM.
-    s = torch.addmm(a_g.unsqueeze(0), weights.reshape(batch * dof, n_basis), m.t())
+    return _assemble(y0, goal, weights, dy0, m, a_g, a_d)
+
+
+def rollout_reduced(
+    y0: Tensor,
+    goal: Tensor,
+    coeffs: Tensor,
+    dy0: Tensor | None = None,
+    *,
+    n_basis: int,
+    alpha_z: float = DEFAULT_ALPHA_Z,
+    a_x: float = DEFAULT_A_X,
+    tau: float = DEFAULT_TAU,
+    n_steps: int = DEFAULT_N_STEPS,
+    rtol: float = REDUCED_RTOL,
+) -> Tensor:
+    """:func:`rollout` from reduced-basis coordinates ``c = V^T w`` (module docstring).
+
+    Args:
+        coeffs: (B, D, r) coordinates per DoF, ``r = reduced_rank(n_basis, ...)`` (same
+            constants); e.g. :func:`project_weights` of (B, D, N) weights.
+        n_basis: N, the number of basis functions the coordinates stand for.
+        rtol: the truncation of the SVD (:data:`REDUCED_RTOL`).
+        y0, goal, dy0, alpha_z, a_x, tau, n_steps: as in :func:`rollout`.
+
+    Returns:
+        (B, T, D) positions, equal to ``rollout(y0, goal, w, dy0)`` for any ``w`` with
+        ``project_weights(w) == coeffs``, up to rounding and the ``rtol`` truncation.
+
+    Raises:
+        TypeError, ValueError: as :func:`rollout`; ValueError also when ``r`` is not the rank
+        of the reduced basis for ``n_basis`` and these constants.
+    """
+    _validate(y0, goal, coeffs, dy0, alpha_z=alpha_z, a_x=a_x, tau=tau, n_steps=n_steps)
+    key = (int(n_basis), n_steps, float(a_x), float(tau), float(alpha_z))
+    v, k = _reduced_operators(*key, float(rtol), coeffs.dtype, coeffs.device)
+    rank = v.shape[1]
+    if coeffs.shape[-1] != rank:
+        raise ValueError(
+            f"coeffs must have r = {rank} coordinates per DoF for n_basis = {n_basis} "
+            f"(rtol {rtol}), got shape {tuple(coeffs.shape)}"
+        )
+    _, a_g, a_d = _operators(*key, coeffs.dtype, coeffs.device)
+    return _assemble(y0, goal, coeffs, dy0, k, a_g, a_d)
+
+
+def project_weights(
+    weights: Tensor,
+    *,
+    alpha_z: float = DEFAULT_ALPHA_Z,
+    a_x: float = DEFAULT_A_X,
+    tau: float = DEFAULT_TAU,
+    n_steps: int = DEFAULT_N_STEPS,
+    rtol: float = REDUCED_RTOL,
+) -> Tensor:
+    """Reduced-basis coordinates ``c = V^T w``: (..., N) weights -> (..., r), same dtype."""
+    if not isinstance(weights, Tensor) or not weights.is_floating_point():
+        raise TypeError("weights must be a floating-point torch.Tensor")
+    key = (weights.shape[-1], n_steps, float(a_x), float(tau), float(alpha_z), float(rtol))
+    v, _ = _reduced_operators(*key, weights.dtype, weights.device)
+    return weights @ v
+
+
+def reduced_rank(
+    n_basis: int,
+    *,
+    alpha_z: float = DEFAULT_ALPHA_Z,
+    a_x: float = DEFAULT_A_X,
+    tau: float = DEFAULT_TAU,
+    n_steps: int = DEFAULT_N_STEPS,
+    rtol: float = REDUCED_RTOL,
+) -> int:
+    """``r``: how many singular values of ``M (T, N)`` exceed ``rtol`` times the largest."""
+    key = (int(n_basis), int(n_steps), float(a_x), float(tau), float(alpha_z), float(rtol))
+    return int(_reduced_f64(*key)[0].shape[1])
+
+
+def reduced_basis(
+    n_basis: int,
+    *,
+    alpha_z: float = DEFAULT_ALPHA_Z,
+    a_x: float = DEFAULT_A_X,
+    tau: float = DEFAULT_TAU,
+    n_steps: int = DEFAULT_N_STEPS,
+    rtol: float = REDUCED_RTOL,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``V (N, r)`` (orthonormal columns) and ``K (T, r)`` with ``M ~= K V^T``, float64."""
+    key = (int(n_basis), int(n_steps), float(a_x), float(tau), float(alpha_z), float(rtol))
+    return _reduced_f64(*key)
+
+
+def _assemble(
+    y0: Tensor, goal: Tensor, w: Tensor, dy0: Tensor | None, m: Tensor, a_g: Tensor, a_d: Tensor
+) -> Tensor:
+    """``y0 + (g - y0) (a_g + m w) + dy0 a_d`` for (B, D, K) ``w`` and (T, K) ``m``."""
+    batch, dof, n = w.shape
+    n_steps = m.shape[0]
+    # s[b*d, t] = a_g[t] + sum_i m[t, i] w[b, d, i]: the whole forcing term in one GEMM.
+    s = torch.addmm(a_g.unsqueeze(0), w.reshape(batch * dof, n), m.t())
     s = s.view(batch, dof, n_steps).transpose(1, 2)  # (B, T, D), a view
     y = torch.addcmul(y0.unsqueeze(1), (goal - y0).unsqueeze(1), s)
     if dy0 is not None:
@@ -156,6 +270,8 @@ def clear_cache() -> None:
     """Drop every cached operator (all dtypes and devices), e.g. to free GPU memory."""
     _operators.cache_clear()
     _operators_f64.cache_clear()
+    _reduced_operators.cache_clear()
+    _reduced_f64.cache_clear()
 
 
 def _validate(
@@ -268,3 +384,46 @@ def _operators(
                 cpu = torch.where(cpu.abs() < tiny, torch.zeros_like(cpu), cpu)
             out.append(cpu.to(device).contiguous())
     return out[0], out[1], out[2]
+
+
+@functools.lru_cache(maxsize=_OPERATOR_CACHE_SIZE)
+def _reduced_f64(
+    n_basis: int, n_steps: int, a_x: float, tau: float, alpha_z: float, rtol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Truncated SVD of ``M``: ``V (N, r)`` and ``K = M V = U_r S_r (T, r)`` (as ``M V``: rows
+    of ``M`` that are zero, row 0 among them, stay exactly zero); signs fixed so that the largest
+    entry of each column of ``V`` is positive (the same basis from any LAPACK)."""
+    if not (math.isfinite(rtol) and 0 < rtol < 1):
+        raise ValueError(f"rtol must be in (0, 1), got {rtol}")
+    m, _, _ = _operators_f64(n_basis, n_steps, a_x, tau, alpha_z)
+    _, sv, vt = np.linalg.svd(m, full_matrices=False)
+    rank = max(1, int((sv > rtol * sv[0]).sum()))
+    v = vt[:rank].T.copy()
+    v *= np.sign(v[np.abs(v).argmax(axis=0), np.arange(rank)])
+    k = m @ v
+    k[np.abs(k) < DENORMAL_CUTOFF] = 0.0
+    for arr in (v, k):
+        arr.setflags(write=False)
+    return v, k
+
+
+@functools.lru_cache(maxsize=_OPERATOR_CACHE_SIZE)
+def _reduced_operators(
+    n_basis: int,
+    n_steps: int,
+    a_x: float,
+    tau: float,
+    alpha_z: float,
+    rtol: float,
+    dtype: torch.dtype,
+    device: torch.device,
+) -> tuple[Tensor, Tensor]:
+    """``V`` and ``K`` of :func:`_reduced_f64` cast to ``dtype`` on ``device`` (constants)."""
+    with torch.inference_mode(False), torch.no_grad():
+        out = []
+        for arr in _reduced_f64(n_basis, n_steps, a_x, tau, alpha_z, rtol):
+            cpu = torch.from_numpy(arr.copy()).to(dtype)
+            if dtype.is_floating_point:  # normal in float64, maybe denormal in a narrower dtype
+                cpu = torch.where(cpu.abs() < torch.finfo(dtype).tiny, torch.zeros_like(cpu), cpu)
+            out.append(cpu.to(device).contiguous())
+    return out[0], out[1]

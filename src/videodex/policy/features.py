@@ -24,6 +24,7 @@ import torch.nn.functional as F
 
 from videodex.data.atomic import atomic_open
 from videodex.errors import VideodexError
+from videodex.policy.device import DeviceError, resolve_device
 from videodex.policy.encoders import Encoder
 
 log = logging.getLogger(__name__)
@@ -36,9 +37,16 @@ class FeatureError(VideodexError, ValueError):
 
 
 def _resolve_device(device: str | torch.device) -> torch.device:
-    if str(device) == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    """A torch.device as given, or a request ("auto", "cuda", ...) resolved by the one resolver
+    (`videodex.policy.device`: a GPU this machine lacks is a DeviceError, not a torch crash)."""
+    if isinstance(device, torch.device):
+        return device
+    try:
+        return torch.device(resolve_device(device))
+    except ValueError as e:
+        if isinstance(e, DeviceError):
+            raise
+        return torch.device(device)  # another torch device string ("cpu:0", "mps")
 
 
 def _check_images(images: np.ndarray) -> None:

@@ -29,19 +29,73 @@ def mlp(d_in: int, hidden: int, d_out: int, n_hidden: int = 2) -> nn.Sequential:
 
 class NDPStream(nn.Module):
     """2-layer MLP trunk -> NDP head (one hidden layer -> goal g (d,) and weights w (d, N)) ->
-    the differentiable DMP rollout from y0 = the stream's slice of the initial state."""
+    the differentiable DMP rollout from y0 = the stream's slice of the initial state.
 
-    def __init__(self, d_in: int, d: int, cfg: PolicyConfig) -> None:
+    Options, both off by default because they change the training floats (benchmarks/train.py
+    measures them):
+
+    - ``reduced_basis``: the head outputs the r reduced-basis coordinates ``c = V^T w`` per DoF
+      (``dmp.rollout_reduced``; N = 300 -> r = 133): the same trajectories from 1.9 M fewer
+      weights at N = 300, but another parametrisation (Adam's steps and the checkpoint's shapes
+      differ). :meth:`reduced` converts a full stream exactly.
+    - ``bf16``: the MLP matmuls under bf16 autocast (weights and Adam's state stay float32, the
+      DMP rollout runs in float32); trajectories move by ~6e-4 of their range."""
+
+    def __init__(
+        self,
+        d_in: int,
+        d: int,
+        cfg: PolicyConfig,
+        *,
+        reduced_basis: bool = False,
+        bf16: bool = False,
+    ) -> None:
         super().__init__()
-        self.d, self.n_basis, self.cfg = d, cfg.n_basis, cfg
+        self.d, self.n_basis, self.cfg, self.reduced_basis = d, cfg.n_basis, cfg, reduced_basis
+        self.bf16 = bf16
+        self.n_coef = self._rank() if reduced_basis else cfg.n_basis
         self.trunk = mlp(d_in, cfg.hidden, cfg.hidden, n_hidden=1)
-        self.head = mlp(cfg.hidden, cfg.hidden, d + d * cfg.n_basis, n_hidden=1)
+        self.head = mlp(cfg.hidden, cfg.hidden, d + d * self.n_coef, n_hidden=1)
 
     def forward(self, h: torch.Tensor, y0: torch.Tensor) -> torch.Tensor:
-        out = self.head(torch.relu(self.trunk(h)))
+        if self.bf16:
+            with torch.autocast(h.device.type, dtype=torch.bfloat16):
+                out = self.head(torch.relu(self.trunk(h))).float()
+        else:
+            out = self.head(torch.relu(self.trunk(h)))
         goal = out[:, : self.d]
-        weights = out[:, self.d :].reshape(-1, self.d, self.n_basis) * self.cfg.ndp_weight_scale
-        return dmp.rollout(y0, goal, weights, alpha_z=self.cfg.alpha_z, n_steps=self.cfg.n_steps)
+        # One elementwise pass from the strided slice to contiguous (B, d, N) weights.
+        weights = out[:, self.d :].mul(self.cfg.ndp_weight_scale).view(-1, self.d, self.n_coef)
+        kw = {"alpha_z": self.cfg.alpha_z, "n_steps": self.cfg.n_steps}
+        if self.reduced_basis:
+            return dmp.rollout_reduced(y0, goal, weights, n_basis=self.n_basis, **kw)
+        return dmp.rollout(y0, goal, weights, **kw)
+
+    def reduced(self) -> NDPStream:
+        """A reduced-basis copy whose trajectories equal this full stream's (to rounding): the
+        last layer's weight rows of each DoF, (N, hidden), become ``V^T`` of them, (r, hidden)."""
+        if self.reduced_basis:
+            raise ValueError("this NDPStream already has a reduced basis")
+        last = self.head[-1]
+        out = NDPStream(
+            self.trunk[0].in_features, self.d, self.cfg, reduced_basis=True, bf16=self.bf16
+        )
+        out = out.to(dtype=last.weight.dtype, device=last.weight.device)
+        d, n, new = self.d, self.n_basis, out.head[-1]
+        kw = {"alpha_z": self.cfg.alpha_z, "n_steps": self.cfg.n_steps}
+        with torch.no_grad():
+            out.trunk.load_state_dict(self.trunk.state_dict())
+            out.head[0].load_state_dict(self.head[0].state_dict())
+            rows = last.weight[d:].reshape(d, n, -1).transpose(1, 2)  # (d, hidden, N)
+            coef = dmp.project_weights(rows, **kw)  # (d, hidden, r)
+            new.weight[d:] = coef.transpose(1, 2).reshape(-1, last.in_features)
+            new.bias[d:] = dmp.project_weights(last.bias[d:].reshape(d, n), **kw).reshape(-1)
+            new.weight[:d] = last.weight[:d]
+            new.bias[:d] = last.bias[:d]
+        return out
+
+    def _rank(self) -> int:
+        return dmp.reduced_rank(self.n_basis, alpha_z=self.cfg.alpha_z, n_steps=self.cfg.n_steps)
 
 
 class OpenStream(nn.Module):
@@ -59,7 +113,10 @@ class OpenStream(nn.Module):
 class StreamPolicy(nn.Module):
     """Feature + state -> per-stream trajectories, concatenated (wrist first)."""
 
-    def __init__(self, feat_dim: int, cfg: PolicyConfig) -> None:
+    def __init__(
+        self, feat_dim: int, cfg: PolicyConfig, *, reduced_basis: bool = False, bf16: bool = False
+    ) -> None:
+        """reduced_basis, bf16: the NDP streams' options (:class:`NDPStream`), off by default."""
         super().__init__()
         self.cfg = cfg
         d_in = feat_dim + cfg.action_dim
@@ -67,8 +124,13 @@ class StreamPolicy(nn.Module):
             self.splits = [cfg.action_dim]
         else:
             self.splits = [WRIST_DIM, cfg.hand_dim]
-        stream = OpenStream if cfg.architecture is Architecture.OPEN else NDPStream
-        self.streams = nn.ModuleList(stream(d_in, d, cfg) for d in self.splits)
+        if cfg.architecture is Architecture.OPEN:
+            streams = [OpenStream(d_in, d, cfg) for d in self.splits]
+        else:
+            streams = [
+                NDPStream(d_in, d, cfg, reduced_basis=reduced_basis, bf16=bf16) for d in self.splits
+            ]
+        self.streams = nn.ModuleList(streams)
 
     def forward(self, feature: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         h = torch.cat([feature, state], dim=1)

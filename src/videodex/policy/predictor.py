@@ -10,7 +10,8 @@ import torch
 from videodex.data.stats import NormStats
 from videodex.policy import checkpoint
 from videodex.policy.augment import to_float
-from videodex.policy.config import Device, PolicyConfig
+from videodex.policy.config import PolicyConfig
+from videodex.policy.device import Precision, resolve_device, resolve_precision
 from videodex.policy.encoders import EncoderIdentity, build_encoder
 from videodex.policy.networks import TrajectoryPolicy
 
@@ -30,7 +31,10 @@ def check_batch(images, states, action_dim: int) -> tuple[np.ndarray, np.ndarray
 
 
 class PolicyPredictor:
-    """Wraps a TrajectoryPolicy and its normaliser. Implements `videodex.data.predictor.Predictor`."""
+    """Wraps a TrajectoryPolicy and its normaliser. Implements `videodex.data.predictor.Predictor`.
+
+    device: a torch device ("cpu", "cuda:0"); precision: fp32, or bf16 autocast of the encoder
+    as in training (`TrainConfig.bf16`; the heads and the NDP rollout stay fp32)."""
 
     def __init__(
         self,
@@ -39,14 +43,24 @@ class PolicyPredictor:
         cfg: PolicyConfig,
         device: str = "cpu",
         batch_size: int = 64,
+        precision: Precision | str = Precision.FP32,
     ) -> None:
         self.model = model.to(device).eval()
         self.stats, self.cfg, self.device, self.batch_size = stats, cfg, device, batch_size
+        self.precision = Precision(precision)
+        if self.precision is Precision.AUTO:
+            raise ValueError("PolicyPredictor: precision must be fp32 or bf16 (load resolves auto)")
         self.info: checkpoint.CheckpointInfo | None = None  # set by `load`
 
     @classmethod
-    def load(cls, path: str | Path, device: str = "auto") -> PolicyPredictor:
-        dev = Device(device).resolve()
+    def load(
+        cls, path: str | Path, device: str = "auto", precision: Precision | str = Precision.FP32
+    ) -> PolicyPredictor:
+        """The predictor of a checkpoint on `device` ("auto" | "cpu" | "cuda" | "cuda:N") in
+        `precision` ("auto" resolves as `videodex.policy.device` says). Raises DeviceError for
+        a device or precision this machine lacks, CheckpointError for a damaged checkpoint."""
+        dev = resolve_device(device)
+        prec, _ = resolve_precision(precision, dev)
         blob = checkpoint.load(path, map_location=dev)
         cfg: PolicyConfig = blob["policy_config"]
         # The checkpoint holds every encoder weight: build the architecture, then load them all.
@@ -59,7 +73,7 @@ class PolicyPredictor:
             raise checkpoint.CheckpointError(
                 f"{path}: weights do not fit the recorded architecture ({str(e).splitlines()[0]})"
             ) from e
-        pred = cls(model, blob["stats"], cfg, dev)
+        pred = cls(model, blob["stats"], cfg, dev, precision=prec)
         pred.info = checkpoint.CheckpointInfo.of(path, blob)
         return pred
 
@@ -67,6 +81,7 @@ class PolicyPredictor:
     def predict_batch(self, images: np.ndarray, states: np.ndarray) -> np.ndarray:
         """images (B, H, W, 3) uint8; states (B, D) raw -> (B, T, D) float32 raw trajectory."""
         images, states = check_batch(images, states, self.cfg.action_dim)
+        bf16 = self.precision is Precision.BF16
         out = []
         for i in range(0, len(images), self.batch_size):
             x = to_float(
@@ -76,7 +91,10 @@ class PolicyPredictor:
             s = torch.from_numpy(self.stats.normalize(states[i : i + self.batch_size])).to(
                 self.device
             )
-            out.append(self.stats.denormalize(self.model(s, images=x)).float().cpu().numpy())
+            with torch.autocast(x.device.type, torch.bfloat16, enabled=bf16):
+                feature = self.model.encoder(x)
+            pred = self.model(s, feature=feature.float())
+            out.append(self.stats.denormalize(pred).float().cpu().numpy())
         return np.concatenate(out)
 
     def predict(self, image: np.ndarray, state: np.ndarray) -> np.ndarray:

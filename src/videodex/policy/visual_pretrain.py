@@ -154,7 +154,9 @@ def pretrain_visual(
         start, rows, running = int(blob["step"]), list(blob["rows"]), list(blob["running"])
         log.info("resuming visual pretraining in %s at step %d", out, start)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", {**key, "encoder_identity": encoder.identity.to_dict()})
+    # the key leaves the device out (a run resumes anywhere); the config says where this one ran
+    atomic_write_json(out / "config.json", {**key, "encoder_identity": encoder.identity.to_dict(),
+                                            "device": device})  # fmt: skip
     augment = build_augment(cfg.image_size).to(device) if cfg.augment else None
     t0, stopped = time.perf_counter(), False
     bar = tqdm(total=cfg.steps, initial=start, desc="pretrain-visual", disable=not progress)
