@@ -6,15 +6,16 @@ Usage: python benchmarks/train.py [--quick] [--roofline] [--rounds R]
 (--roofline: the roofline part only). Prints a readable roofline table, then one JSON line.
 
 Roofline model (cached features, fused Adam, float32 = 4 B). Per optimiser step, with P the
-trainable weights and A the elements of every tensor the forward pass writes (op outputs that
-are not views: activations, the gathered feature batch, the loss), the bytes that must move are
+trainable weights and A the bytes of every tensor the forward pass writes (op outputs that are
+not views, at their own element size: activations, the gathered feature batch, the loss, and
+autocast's bf16 copies of the weights in bf16 variants), the bytes that must move are
 
     forward      read every weight once                                        4 P
     backward     read every weight again (input gradients), write its gradient 8 P
     Adam         read param, grad, exp_avg, exp_avg_sq; write param, exp_avg,
                  exp_avg_sq                                                   28 P
     activations  forward: written once, read once; backward: its gradient
-                 written once, read once                                      16 A
+                 written once, read once                                       4 A
 
 (A is counted by a dispatch mode over one forward pass.) No cache reuse is credited: at N = 300
 the weights (20 MB) and Adam's state (60 MB) exceed the L2 and share the L3 with other
@@ -27,8 +28,7 @@ steps/s are measured in the same rounds, interleaved, and reported as medians ov
 ratio as the median of per-round ratios), so a shared machine slows bound and training alike.
 Variants: N = 300 and N = 30 basis functions; the paper's head (the default) and the opt-in
 options of ``NDPStream``: ``_reduced`` (reduced basis: the same trajectories from fewer weights)
-and ``_bf16`` (the MLP matmuls in bf16); bf16 variants are counted as float32 (the model does
-not price autocast's casts, so their bound is optimistic and their ratio pessimistic).
+and ``_bf16`` (the MLP matmuls in bf16; weights, gradients and Adam's state stay float32).
 """
 
 from __future__ import annotations
@@ -96,36 +96,35 @@ def bench_cached(n_basis: int, n: int, fused: bool) -> float:
     return steps_per_s(cached_setup(n_basis, fused)[0], n)
 
 
-class _WrittenElements(TorchDispatchMode):
-    """Counts the elements of every tensor written by a non-view op (the A of the model)."""
+class _WrittenBytes(TorchDispatchMode):
+    """Counts the bytes of every tensor written by a non-view op (the A of the model)."""
 
     def __init__(self) -> None:
         super().__init__()
-        self.elements = 0
+        self.bytes = 0
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         out = func(*args, **(kwargs or {}))
         if not func.is_view:
             for t in out if isinstance(out, tuple | list) else (out,):
                 if isinstance(t, torch.Tensor):
-                    self.elements += t.numel()
+                    self.bytes += t.numel() * t.element_size()
         return out
 
 
 def traffic(forward: Callable[[], torch.Tensor], head: torch.nn.Module) -> dict[str, float]:
     """Bytes per step by the counting model of the module docstring, and matmul FLOPs."""
     params = sum(p.numel() for p in head.parameters() if p.requires_grad)
-    with _WrittenElements() as counter:
+    with _WrittenBytes() as counter:
         forward()
     flops = FlopCounterMode(display=False)
     with flops:
         forward().backward()
     head.zero_grad(set_to_none=True)
     weights = BYTES * params * (1 + 2 + 7)
-    acts = BYTES * counter.elements * 4
+    acts = 4 * counter.bytes
     return {
         "params": params,
-        "activation_elems": counter.elements,
         "mb_per_step": (weights + acts) / 1e6,
         "weight_mb": weights / 1e6,
         "activation_mb": acts / 1e6,
@@ -158,13 +157,15 @@ def roofline(rounds: int, steps: int) -> dict:
             step()
     a, b, c = (torch.ones(TRIAD_ELEMS) for _ in range(3))
     x, y = torch.randn(GEMM_SIZE, GEMM_SIZE), torch.randn(GEMM_SIZE, GEMM_SIZE)
-    triad_gbs(a, b, c), gemm_gflops(x, y)
-    bw, peak = [], []
+    xb, yb = x.bfloat16(), y.bfloat16()
+    triad_gbs(a, b, c), gemm_gflops(x, y), gemm_gflops(xb, yb)
+    bw, peak, peak_bf16 = [], [], []
     sps: dict[str, list[float]] = {k: [] for k in variants}
     load0 = os.getloadavg()[0]
     for _ in range(rounds):
         bw.append(statistics.median(triad_gbs(a, b, c) for _ in range(3)))
         peak.append(gemm_gflops(x, y))
+        peak_bf16.append(gemm_gflops(xb, yb))
         for k, (step, _, _) in setups.items():
             t0 = time.perf_counter()
             for _ in range(steps):
@@ -176,11 +177,13 @@ def roofline(rounds: int, steps: int) -> dict:
         "steps_per_round": steps,
         "triad_gbs": round(med(bw), 1),
         "gemm512_gflops": round(med(peak), 1),
+        "gemm512_bf16_gflops": round(med(peak_bf16), 1),
         "loadavg_1min": [round(load0, 2), round(os.getloadavg()[0], 2)],
     }
     for k, cnt in counts.items():
         mb, gf = cnt["mb_per_step"], cnt["gflop_per_step"]
         bound = [g * 1e3 / mb for g in bw]
+        rate = peak_bf16 if variants[k][2] else peak
         out[k] = {
             "params": cnt["params"],
             "mb_per_step": round(mb, 1),
@@ -190,7 +193,7 @@ def roofline(rounds: int, steps: int) -> dict:
             "steps_per_s_best": round(max(sps[k]), 1),
             "bound_steps_per_s": round(med(bound), 1),
             "ratio": round(med(bd / s for bd, s in zip(bound, sps[k], strict=True)), 2),
-            "compute_bound_steps_per_s": round(med(p / gf for p in peak), 1),
+            "compute_bound_steps_per_s": round(med(p / gf for p in rate), 1),
         }
     return out
 
@@ -198,22 +201,62 @@ def roofline(rounds: int, steps: int) -> dict:
 def print_table(r: dict) -> None:
     print(
         f"training roofline, batch {BATCH}, cached features, fused Adam, {torch.get_num_threads()}"
-        f" threads; triad {r['triad_gbs']} GB/s, GEMM {r['gemm512_gflops']} GFLOP/s; medians "
-        f"of {r['rounds']} interleaved rounds (shared machine, 1-min load {r['loadavg_1min']})"
+        f" threads; triad {r['triad_gbs']} GB/s, GEMM {r['gemm512_gflops']} GFLOP/s (bf16 "
+        f"{r['gemm512_bf16_gflops']}); medians of {r['rounds']} interleaved rounds (shared "
+        f"machine, 1-min load {r['loadavg_1min']})"
     )
     cols = ("variant", "params", "MB/step", "GFLOP", "steps/s", "best", "bound", "ratio", "compute")
-    print("{:<14}{:>10}{:>9}{:>8}{:>9}{:>8}{:>8}{:>7}{:>9}".format(*cols))
+    print("{:<19}{:>10}{:>9}{:>8}{:>9}{:>8}{:>8}{:>7}{:>9}".format(*cols))
     for k, v in r.items():
         if isinstance(v, dict):
             print(
-                f"{k:<14}{v['params']:>10}{v['mb_per_step']:>9}{v['gflop_per_step']:>8}"
+                f"{k:<19}{v['params']:>10}{v['mb_per_step']:>9}{v['gflop_per_step']:>8}"
                 f"{v['steps_per_s']:>9}{v['steps_per_s_best']:>8}{v['bound_steps_per_s']:>8}"
                 f"{v['ratio']:>7}{v['compute_bound_steps_per_s']:>9}"
             )
     print(
-        "bound: steps/s at the triad bandwidth; ratio: bound / steps/s; compute: steps/s at "
-        "the GEMM rate"
+        "bound: steps/s at the triad bandwidth; ratio: bound / steps/s; best: the fastest "
+        "round; compute: steps/s at the 512^3 GEMM rate"
     )
+
+
+GEMM_OPS = ("aten::mm", "aten::addmm", "aten::bmm")
+
+
+def profile_breakdown(n_basis: int, steps: int) -> dict[str, float]:
+    """ms per step of the default head under torch.profiler: matmuls (and their GFLOP/s), fused
+    Adam (and its GB/s on the model's 28 P bytes), every other op, and the rest of the wall time
+    (Python, autograd engine, dispatch: time in no op)."""
+    step, forward, head = cached_setup(n_basis)
+    cnt = traffic(forward, head)
+    for _ in range(3):
+        step()
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            step()
+        wall = time.perf_counter() - t0
+    ms = {"gemm": 0.0, "adam": 0.0, "other_ops": 0.0}
+    for e in prof.key_averages():
+        key = "gemm" if e.key in GEMM_OPS else "adam" if e.key == "aten::_fused_adam_" else None
+        ms[key or "other_ops"] += e.self_cpu_time_total / 1e3 / steps
+    ms = {k: round(v, 2) for k, v in ms.items()}
+    ms["outside_ops"] = round(wall * 1e3 / steps - sum(ms.values()), 2)
+    ms["wall"] = round(wall * 1e3 / steps, 2)
+    ms["gemm_gflops"] = round(cnt["gflop_per_step"] / ms["gemm"] * 1e3, 1)
+    ms["adam_gbs"] = round(BYTES * 7 * cnt["params"] / ms["adam"] / 1e6, 1)
+    return ms
+
+
+def print_profile(prof: dict[str, dict[str, float]]) -> None:
+    print("profile (ms per step, default head, one run under torch.profiler):")
+    cols = ("variant", "gemm", "adam", "other", "outside", "wall", "GEMM GF/s", "Adam GB/s")
+    print("{:<8}{:>8}{:>8}{:>8}{:>9}{:>8}{:>11}{:>11}".format(*cols))
+    for k, v in prof.items():
+        print(
+            f"{k:<8}{v['gemm']:>8}{v['adam']:>8}{v['other_ops']:>8}{v['outside_ops']:>9}"
+            f"{v['wall']:>8}{v['gemm_gflops']:>11}{v['adam_gbs']:>11}"
+        )
 
 
 def bench_in_loop(encoder: str, size: int, n: int, bf16: bool) -> float:
@@ -242,12 +285,16 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer steps and rounds")
     parser.add_argument("--roofline", action="store_true", help="the roofline part only")
     parser.add_argument("--rounds", type=int, default=None, help="roofline rounds (15; quick 5)")
+    parser.add_argument("--profile", action="store_true", help="add a per-step time breakdown")
     args = parser.parse_args()
     quick = args.quick
     torch.set_num_threads(2)
     rounds = args.rounds or (5 if quick else 15)
     roof = roofline(rounds, 4 if quick else 10)
     print_table(roof)
+    if args.profile:
+        roof["profile"] = {f"N{n}": profile_breakdown(n, 10 if quick else 30) for n in (300, 30)}
+        print_profile(roof["profile"])
     if args.roofline:
         print(json.dumps({"benchmark": "train_roofline", "batch": BATCH, **_machine(), **roof}))
         return

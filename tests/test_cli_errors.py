@@ -211,6 +211,13 @@ BAD = [
     ),
     ("experiment-task", "experiment table1 --task foo", 2, ["--task 'foo'", "'pick'"]),
     ("experiment-name", "experiment table9", 2, ["'table9'", "'table1'"]),
+    (
+        "experiment-precision",
+        "experiment table1 --precision fp16",
+        2,
+        ["--precision 'fp16'", "'fp32'"],
+    ),
+    ("experiment-device-name", "experiment table1 --device gpu", 2, ["--device", "not a device"]),
     ("deploy-task", "deploy {ckpt} --task juggle", 2, ["--task 'juggle'", "'pick'"]),
     ("deploy-backend", "deploy {ckpt} --backend ur5", 2, ["--backend 'ur5'", "'xarm+leap'"]),
     (
@@ -316,7 +323,15 @@ BAD = [
         1,
         ["{csv_verb}", "grab", "match no task"],
     ),
-    # hardware that is not there: an xArm address that refuses the connection
+    # hardware that is not there: a GPU (none here, or fewer than 100), refused before any work;
+    # an xArm address that refuses the connection
+    ("experiment-device", "experiment table1 --device cuda:99", 2, ["--device cuda:99", "GPU"]),
+    (
+        "train-device",
+        "train --out {out}/t --finetune {ds} --device cuda:99",
+        2,
+        ["--device cuda:99", "GPU"],
+    ),
     (
         "deploy-xarm-refused",
         "deploy {ckpt_gripper} --backend xarm+gripper --xarm-ip 127.0.0.1 "

@@ -10,6 +10,7 @@ import dataclasses
 import hashlib
 import json
 import pickle
+import re
 from pathlib import Path
 
 import pytest
@@ -58,8 +59,8 @@ def _fake_cuda(monkeypatch, *, count: int = 1, bf16: bool = True) -> None:
     [
         ("", "auto", "auto", ("cpu", "fp32")),  # an AVX2-only CPU: bf16 would be emulated
         (None, "auto", "auto", ("cpu", "fp32")),  # no /proc/cpuinfo (macOS)
-        ("avx512_bf16", "auto", "auto", ("cpu", "bf16")),
-        ("amx_bf16", "cpu", "auto", ("cpu", "bf16")),
+        ("avx512_bf16", "auto", "auto", ("cpu", "fp32")),  # CPU auto: the tables' numbers
+        ("amx_bf16", "cpu", "auto", ("cpu", "fp32")),
         ("avx512_bf16", "cpu", "fp32", ("cpu", "fp32")),  # explicit values are kept
         ("", "cpu", "bf16", ("cpu", "bf16")),
         ("", "cpu", "fp32", ("cpu", "fp32")),
@@ -74,6 +75,8 @@ def test_resolver_on_the_cpu(tmp_path, monkeypatch, flag, device, precision, wan
         assert c.why.startswith("auto: ") and (flag or "no avx512_bf16") in c.why
     if (flag, precision) == ("", "bf16"):
         assert "emulated" in c.why  # asked for: kept, with the warning in the printed line
+    if flag and precision == "auto":
+        assert "--precision bf16 would run 2-3x faster" in c.why
 
 
 @pytest.mark.parametrize(
@@ -99,11 +102,11 @@ def test_resolver_refuses_what_the_machine_lacks(tmp_path, monkeypatch):
         with pytest.raises(DeviceError, match=f"^device {request}: no CUDA GPU here"):
             resolve(request, "auto")
     _fake_cuda(monkeypatch, count=2, bf16=False)
-    with pytest.raises(DeviceError, match="^device cuda:2: this machine has 2 CUDA GPU"):
+    with pytest.raises(DeviceError, match=r"^device cuda:2: this machine has 2 CUDA GPU"):
         resolve("cuda:2")
-    with pytest.raises(DeviceError, match="^precision bf16: GPU Fake GPU does not support"):
+    with pytest.raises(DeviceError, match=r"^precision bf16: GPU Fake GPU does not support"):
         resolve("cuda", "bf16")
-    with pytest.raises(ValueError, match="'gpu' is not a device: auto | cpu | cuda | cuda:N"):
+    with pytest.raises(ValueError, match=re.escape("'gpu' is not a device: auto | cpu | cuda")):
         resolve("gpu")
     e = pickle.loads(pickle.dumps(DeviceError("device", "cuda", "no GPU")))  # across processes
     assert (str(e), e.value) == ("device cuda: no GPU", "cuda")
@@ -159,7 +162,7 @@ def _asked_keys(monkeypatch, tmp_path, compute: Compute | None) -> list[tuple[st
 
 
 # What the run above asked for before --device / --precision existed (the digest of its list,
-# computed at the commit before them): a CPU fp32 run must ask for the same keys, so that
+# computed at 9800d89, the commit before them): a CPU fp32 run must ask for the same keys, so that
 # existing caches stay valid. A change here invalidates every user's cache: change the keys
 # only on purpose, and then this digest (the failure message prints the new one).
 CPU_FP32_KEYS = "d64d7a14c0341fac"
@@ -232,13 +235,13 @@ def test_train_keeps_bf16_as_a_deprecated_alias(tmp_path):
 # ------------------------------------------------------------------ a real (smallest) run
 @pytest.mark.slow
 def test_the_resolved_choice_is_saved_in_the_run(tmp_path, monkeypatch):
-    """The smallest table (robot-only, 3 demos, 2 episodes) with precision auto on a CPU that
+    """The smallest table (robot-only, 3 demos, 2 episodes) with precision bf16 on a CPU that
     has avx512_bf16 (faked): config.json, the policy's stage key and its checkpoint say bf16."""
     _cpuinfo(tmp_path, monkeypatch, "avx512_bf16")
     recipe = Recipe(method=Method.BC_NDP, encoder_init=EncoderInit.RANDOM, encoder="tiny")
     table = Table("t", "tiny", (Task.PICK,), ("train",), (Row("BC-NDP", recipe),))
     scale = dataclasses.replace(SCALES["quick"], workers=1, robot_demos=3, eval_episodes=2)
-    compute = resolve("cpu", "auto")
+    compute = resolve("cpu", "bf16")
     recs = run_table(table, tmp_path / "t", scale, cache_root=tmp_path / "cache", compute=compute)
     assert recs[0].error is None, recs[0].error
     config = json.loads((tmp_path / "t" / "config.json").read_text())

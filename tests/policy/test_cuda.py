@@ -49,3 +49,36 @@ def test_training_and_prediction_on_cuda(tmp_path, robot, bf16, freeze):
     cpu = PolicyPredictor.load(res.checkpoint, "cpu").predict(t.image, t.initial_state)
     assert gpu.shape == (200, 22)
     np.testing.assert_allclose(gpu, cpu, rtol=0, atol=2e-2 if bf16 else 1e-3)
+
+
+@pytest.mark.parametrize("precision", ["fp32", "auto"])
+def test_an_experiment_cell_on_cuda(tmp_path, precision):
+    """The smallest table (robot-only, 3 demos, 2 paired episodes) with --device cuda: collect ->
+    train on the GPU -> evaluate with the GPU predictor; config.json, the policy's stage key and
+    its checkpoint record the resolved choice (auto: bf16 where the GPU has it)."""
+    import dataclasses
+    import json
+
+    from videodex.data.trajectory import Task
+    from videodex.experiments.recipe import SCALES, EncoderInit, Recipe
+    from videodex.experiments.run import run_table
+    from videodex.experiments.tables import Row, Table
+    from videodex.policy import checkpoint
+    from videodex.policy.device import resolve
+
+    compute = resolve("cuda", precision)
+    assert compute.device.startswith("cuda:")
+    recipe = Recipe(method=Method.BC_NDP, encoder_init=EncoderInit.RANDOM, encoder="tiny")
+    table = Table("t", "tiny", (Task.PICK,), ("train",), (Row("BC-NDP", recipe),))
+    scale = dataclasses.replace(SCALES["quick"], workers=1, robot_demos=3, eval_episodes=2)
+    recs = run_table(table, tmp_path / "t", scale, cache_root=tmp_path / "cache", compute=compute)
+    assert recs[0].error is None, recs[0].error
+    assert recs[0].result["n"] == 2
+    config = json.loads((tmp_path / "t" / "config.json").read_text())
+    assert config["compute"] == compute.to_dict()
+    (key,) = (tmp_path / "cache" / "policy").glob("*/key.json")
+    key_dict = json.loads(key.read_text())
+    assert key_dict["device"] == "cuda"
+    assert key_dict.get("precision", "fp32") == compute.precision.value
+    saved = checkpoint.load(key.parent / "policy.pt")["train_config"]
+    assert (saved.device.value, saved.bf16) == (compute.device, compute.bf16)

@@ -4,13 +4,15 @@ A request is a `Device` (auto | cpu | cuda | cuda:N) and a `Precision` (auto | f
 `resolve` turns it into a `Compute`, the concrete choice every stage of a run uses and saves in
 its config. It refuses a device this machine does not have, before any work starts.
 
-`Precision.AUTO` picks bf16 where the hardware computes it natively, else fp32:
+`Precision.AUTO` is mixed precision where a GPU computes it natively, fp32 on a CPU:
 
-- CUDA: bf16 when `torch.cuda.is_bf16_supported()` (Ampere and later), else fp32.
-- CPU: bf16 only when /proc/cpuinfo lists `avx512_bf16` or `amx_bf16` (Cooper Lake, Sapphire
-  Rapids and later, Zen 4): oneDNN's bf16 convolutions run there 2-3x faster than fp32. On a CPU
-  without them (AVX2 only) bf16 is emulated and about 15x slower, so auto keeps fp32. No
-  /proc/cpuinfo (macOS, Windows) reads as no native bf16.
+- CUDA: bf16 when the GPU computes it natively (Ampere and later), else fp32.
+- CPU: fp32, so that a CPU run gives the numbers the project's tables were measured with,
+  whatever the CPU. `--precision bf16` is the user's choice there: with `avx512_bf16` or
+  `amx_bf16` in /proc/cpuinfo (Cooper Lake, Sapphire Rapids and later, Zen 4) oneDNN's bf16
+  convolutions run 2-3x faster than fp32, and the line auto prints says so; without them (AVX2
+  only) bf16 is emulated and about 15x slower. No /proc/cpuinfo (macOS, Windows) reads as no
+  native bf16.
 
 bf16 is autocast (mixed precision): weights, optimiser state, the loss and the NDP rollout stay
 fp32; the encoder's forward pass runs in bf16 (`TrainConfig.bf16`, `VisualPretrainConfig.bf16`,
@@ -161,6 +163,9 @@ def resolve_precision(precision: Precision | str, device: str) -> tuple[Precisio
         flag = cpu_bf16_flag()
         has, where = flag is not None, "this CPU"
         found = f"{where} has {flag}" if has else f"no {'/'.join(CPU_BF16_FLAGS)} on {where}"
+    if p is Precision.AUTO and not on_cuda:  # CPU: fp32 (module docstring)
+        hint = "; --precision bf16 would run 2-3x faster" if has else ""
+        return Precision.FP32, f"auto: fp32 on the CPU ({found}{hint})"
     if p is Precision.AUTO:
         return (Precision.BF16 if has else Precision.FP32), f"auto: {found}"
     if p is Precision.BF16 and not has:
