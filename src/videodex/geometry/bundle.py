@@ -193,25 +193,17 @@ def _inv3(A: np.ndarray) -> np.ndarray:
 
 
 def _outer_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Per observation a_u b_u^T + a_v b_v^T for rows a (2, O, i), b (2, O, j) -> (O, i * j)
-    (a loop over the j columns: numpy broadcasts (O, i, 1) * (O, 1, j) slowly)."""
-    out = np.empty((a.shape[1], a.shape[2], b.shape[2]))
-    for k in range(b.shape[2]):
-        out[:, :, k] = a[0] * b[0, :, k, None] + a[1] * b[1, :, k, None]
-    return out.reshape(a.shape[1], -1)
+    """Per observation a_u b_u^T + a_v b_v^T for rows a (2, O, i), b (2, O, j) -> (O, i * j)."""
+    o = a.shape[1]
+    return (a[0, :, :, None] * b[0, :, None, :] + a[1, :, :, None] * b[1, :, None, :]).reshape(o, -1)
 
 
-def _camera_points(R: np.ndarray, t: np.ndarray, X: np.ndarray, bounds: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """R_c X (O, 3) and the camera-frame points R_c X + t_c (O, 3) of observations sorted by
-    camera (camera c's are X[bounds[c]:bounds[c + 1]], (O, 3) the observed points), for poses
-    R (C, 3, 3), t (C, 3): one small product per camera."""
-    RX, pc = np.empty_like(X), np.empty_like(X)
-    for c in range(len(R)):
-        sl = slice(bounds[c], bounds[c + 1])
-        RX[sl] = X[sl] @ R[c].T
-        pc[sl] = RX[sl] + t[c]
-    return RX, pc
+def _camera_points(R: np.ndarray, t: np.ndarray, points: np.ndarray, cam: np.ndarray,
+                   pt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """R_c X (O, 3) and the camera-frame points R_c X + t_c (O, 3) of observations (cam, pt),
+    for poses R (C, 3, 3), t (C, 3)."""
+    RX = np.einsum("oij,oj->oi", R[cam], points[pt])
+    return RX, RX + t[cam]
 
 
 def _project(pc: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
@@ -262,18 +254,16 @@ def bundle_adjust_schur(
     slot = -np.ones(len(poses), dtype=int)
     slot[free] = np.arange(len(free))
     nf, n_pts = len(free), len(points)
-    order = np.argsort(cam, kind="stable")  # observations grouped by camera
-    cam, pt, uv = cam[order], pt[order], uv[order]
-    bounds = np.searchsorted(cam, np.arange(len(poses) + 1))
     has = slot[cam] >= 0  # observations by a free pose
     s, j = slot[cam[has]], pt[has]
     by_point = _Stacker(pt, n_pts)  # the normal equations' sums, fixed structure
+    by_pose = _Stacker(s, nf)
     by_pair = _Stacker(s * n_pts + j, nf * n_pts)
     eye3, eye6 = np.eye(3), np.eye(6)
 
     def robust_cost(p, X):
         R = exp_so3(p[:, :3])
-        RX, pc = _camera_points(R, p[:, 3:], X[pt], bounds)
+        RX, pc = _camera_points(R, p[:, 3:], X, cam, pt)
         proj, iz = _project(pc, intrinsics)
         r = proj - uv
         e = np.sqrt(np.sum(r * r, axis=1))
@@ -286,25 +276,24 @@ def bundle_adjust_schur(
         w = np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12))
         Jc, Jl = _jacobians(*lin, cam, intrinsics)
         wJl = Jl * w[:, None]
+        wr = (r * w[:, None]).T  # (2, O)
         gl_rows = wJl[0] * r[:, :1] + wJl[1] * r[:, 1:]
         ll = by_point(np.concatenate([_outer_sum(wJl, Jl), gl_rows], axis=1))
         Hll, gl = ll[:, :9].reshape(-1, 3, 3), ll[:, 9:]
-        Hpp, gp = np.empty((nf, 6, 6)), np.empty((nf, 6))
-        for k, c in enumerate(free):  # per pose: (2 n, 6) rows, one product
-            sl = slice(bounds[c], bounds[c + 1])
-            A = Jc[:, sl].reshape(-1, 6)
-            wA = A * np.tile(w[sl], 2)[:, None]
-            Hpp[k], gp[k] = A.T @ wA, wA.T @ r[sl].T.reshape(-1)
-        E = by_pair(_outer_sum(Jc[:, has] * w[has][:, None], Jl[:, has]))  # (nf P, 18): blocks
+        Jch, wJch = Jc[:, has], Jc[:, has] * w[has][:, None]
+        gp_rows = Jch[0] * wr[0, has, None] + Jch[1] * wr[1, has, None]
+        pp = by_pose(np.concatenate([_outer_sum(wJch, Jch), gp_rows], axis=1))
+        Hpp, gp = pp[:, :36].reshape(-1, 6, 6), pp[:, 36:]
+        E = by_pair(_outer_sum(wJch, Jl[:, has]))  # (nf * P, 18): the 6 x 3 pose-point blocks
         Er = E.reshape(nf, n_pts, 6, 3).transpose(0, 2, 1, 3).reshape(6 * nf, 3 * n_pts)
-        Ep = E.reshape(nf, n_pts, 6, 3).transpose(1, 0, 2, 3).reshape(n_pts, 6 * nf, 3)
+        Er3 = Er.reshape(6 * nf, n_pts, 3)
         Hll_diag = np.einsum("pii->pi", Hll)[:, :, None] * eye3
         Hpp_diag = np.einsum("cii->ci", Hpp)[:, :, None] * eye6
         improved = False
         for _try in range(6):
             Hinv = _inv3(Hll + lam * Hll_diag + 1e-9 * eye3)
             # E H^-1 as a (6 nf, 3 P) matrix: block-diagonal H^-1 applied per point
-            EHr = np.matmul(Ep, Hinv).transpose(1, 0, 2).reshape(6 * nf, 3 * n_pts)
+            EHr = np.einsum("apd,pde->ape", Er3, Hinv).reshape(6 * nf, 3 * n_pts)
             Hpp_d = Hpp + lam * Hpp_diag + 1e-9 * eye6
             S = -(EHr @ Er.T)
             for c in range(nf):
@@ -316,7 +305,7 @@ def bundle_adjust_schur(
                 lam *= 10
                 continue
             back = gl + (Er.T @ dp).reshape(n_pts, 3)
-            dl = -np.matmul(Hinv, back[:, :, None])[:, :, 0]
+            dl = -np.einsum("pij,pj->pi", Hinv, back)
             dp = dp.reshape(nf, 6)
             new_poses = poses.copy()
             if nf:
