@@ -2,8 +2,10 @@
 path) and with the encoder in the loop (augmentations + encoder forward/backward), at 96 and
 224 px, and the cached-feature steps/s against the memory roofline.
 
-Usage: python benchmarks/train.py [--quick] [--roofline] [--rounds R]
-(--roofline: the roofline part only). Prints a readable roofline table, then one JSON line.
+Usage: python benchmarks/train.py [--quick] [--roofline] [--rounds R] [--profile]
+(--roofline: the roofline part only; --profile: add where a step's time goes, by torch.profiler:
+matmuls, fused Adam, other ops, time outside ops). Prints a readable roofline table, then one
+JSON line.
 
 Roofline model (cached features, fused Adam, float32 = 4 B). Per optimiser step, with P the
 trainable weights and A the bytes of every tensor the forward pass writes (op outputs that are
@@ -23,7 +25,8 @@ tenants. Bandwidth: STREAM triad ``a = b + s c`` on three 64 MiB float32 arrays 
 element), on the training threads. bound = bandwidth / bytes per step (steps/s at the memory
 limit); ratio = bound / measured steps/s (1.0 = at the roofline). For context, the compute
 bound: matmul FLOPs per step (torch's FlopCounterMode, forward + backward) over the rate of a
-cache-resident 512^3 float32 GEMM on the same threads. Bandwidth, GEMM rate and every variant's
+cache-resident 512^3 GEMM on the same threads (float32; bf16 for the bf16 variants, an upper
+bound for them since their DMP matmuls stay float32). Bandwidth, GEMM rate and every variant's
 steps/s are measured in the same rounds, interleaved, and reported as medians over rounds (the
 ratio as the median of per-round ratios), so a shared machine slows bound and training alike.
 Variants: N = 300 and N = 30 basis functions; the paper's head (the default) and the opt-in
@@ -115,6 +118,7 @@ class _WrittenBytes(TorchDispatchMode):
 def traffic(forward: Callable[[], torch.Tensor], head: torch.nn.Module) -> dict[str, float]:
     """Bytes per step by the counting model of the module docstring, and matmul FLOPs."""
     params = sum(p.numel() for p in head.parameters() if p.requires_grad)
+    forward()  # builds the cached DMP operators, which are not per-step traffic
     with _WrittenBytes() as counter:
         forward()
     flops = FlopCounterMode(display=False)
