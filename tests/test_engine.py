@@ -22,23 +22,12 @@ from videodex import engine
 from videodex.engine import ClusterError, EngineError, Outcome, Workers, check_engine, run_map
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        try:
-            stat = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            if d.name.isdigit() and int(stat[1]) == pid and stat[0] != "Z":
-                out.append(int(d.name))
-        except (OSError, ValueError, IndexError):
-            pass
-    return out
+def _tree():
+    """tests/proctree, imported on use: a Ray worker imports this module without tests/ on its
+    path."""
+    import proctree
 
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
+    return proctree
 
 
 _DIV = operator.truediv  # fn(item, *args): item / args[0]
@@ -120,12 +109,13 @@ def _threads(_item) -> tuple[dict, list[int]]:
 
 
 def test_one_pool_serves_several_maps_and_a_dead_worker_fails_its_item():
+
     with Workers(2) as pool:
         first = {o.get() for o in pool.map(_pid, range(4))}
         second = {o.get() for o in pool.map(_pid, range(4))}
-        assert first | second <= set(_children(os.getpid()))
+        assert first | second <= set(_tree().children(os.getpid()))
         assert os.getpid() not in first and len(first | second) <= 2
-    assert not [p for p in first | second if _alive(p)]
+    assert not [p for p in first | second if _tree().alive(p)]
     outs = list(run_map(_exit_first, [0, 1, 2], workers=2, ordered=True))  # item 0 kills its worker
     assert isinstance(outs[0].error, cf.process.BrokenProcessPool)
     assert outs[0].reason.startswith("item 0: worker failed (BrokenProcessPool: ")
@@ -145,18 +135,19 @@ def _exit_first(i: int) -> int:
 
 
 def test_leaving_a_map_early_ends_its_workers_at_once():
-    before = set(_children(os.getpid()))  # multiprocessing's resource tracker, say
+
+    before = set(_tree().children(os.getpid()))  # multiprocessing's resource tracker, say
     t0 = time.monotonic()
     outs = run_map(time.sleep, [0.0, 60.0, 60.0, 60.0], workers=2)
     first = next(outs)
     assert first.index == 0
-    kids = sorted(set(_children(os.getpid())) - before)
+    kids = sorted(set(_tree().children(os.getpid())) - before)
     outs.close()
     assert time.monotonic() - t0 < 30
     deadline = time.monotonic() + 5
-    while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+    while any(_tree().alive(p) for p in kids) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert kids and not [p for p in kids if _alive(p)]
+    assert kids and not [p for p in kids if _tree().alive(p)]
 
 
 _JOB = """
@@ -177,6 +168,7 @@ if __name__ == "__main__":
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_sigterm_of_the_parent_stops_the_job_143_and_leaves_no_worker(tmp_path):
+
     err = tmp_path / "err.txt"  # a file: leaked workers would hold a pipe open
     with open(err, "w") as f:
         proc = subprocess.Popen([sys.executable, "-c", _JOB], stdout=subprocess.PIPE,
@@ -186,21 +178,21 @@ def test_sigterm_of_the_parent_stops_the_job_143_and_leaves_no_worker(tmp_path):
         assert proc.stdout.readline().strip() == "running", err.read_text()
         deadline = time.monotonic() + 30
         while len(workers) < 2 and time.monotonic() < deadline:
-            workers = sorted(set(workers) | set(_children(proc.pid)))
+            workers = sorted(set(workers) | set(_tree().children(proc.pid)))
             time.sleep(0.05)
         proc.send_signal(signal.SIGTERM)  # the parent only, as `kill` does
         assert proc.wait(30) == 143, err.read_text()
         assert "job: stopped by SIGTERM; 1 done; rerun" in err.read_text()
         deadline = time.monotonic() + 5
-        while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        while any(_tree().alive(p) for p in workers) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert len(workers) >= 2 and not [p for p in workers if _alive(p)], "workers leaked"
+        assert len(workers) >= 2 and not [p for p in workers if _tree().alive(p)], "workers leaked"
     finally:
         if proc.poll() is None:
             proc.kill()
         proc.wait()
         for p in workers:
-            if _alive(p):
+            if _tree().alive(p):
                 os.kill(p, signal.SIGKILL)
 
 

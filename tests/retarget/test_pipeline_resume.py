@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from proctree import alive, children
 from videodex.data.store import TrajectoryStore
 from videodex.retarget.pipeline import LOG_FILE, retarget
 from videodex.retarget.pipeline_clip import ClipPipelineConfig
@@ -122,28 +123,6 @@ def test_ray_engine_equals_local(corpus, reference, tmp_path):
     assert_same(episodes(out), episodes(reference))
 
 
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
-
-
-def _children(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        try:
-            if (
-                d.name.isdigit()
-                and int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid
-            ):
-                out.append(int(d.name))
-        except (OSError, ValueError, IndexError):
-            pass
-    return out
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "kill-9"])
@@ -168,9 +147,9 @@ def test_a_stopped_pool_job_leaves_no_workers_and_resumes(corpus, reference, tmp
     try:
         deadline = time.monotonic() + 300
         while published(out) < 1 and proc.poll() is None and time.monotonic() < deadline:
-            workers = _children(proc.pid)
+            workers = children(proc.pid)
             time.sleep(0.02)
-        workers = sorted(set(workers) | set(_children(proc.pid)))
+        workers = sorted(set(workers) | set(children(proc.pid)))
         assert proc.poll() is None, f"job ended before the signal: {err_path.read_text()}"
         proc.send_signal(sig)  # the parent only, as `kill` does: not its process group
         code_, err = proc.wait(60), err_path.read_text()
@@ -178,15 +157,15 @@ def test_a_stopped_pool_job_leaves_no_workers_and_resumes(corpus, reference, tmp
         if sig == signal.SIGTERM:
             assert "stopped by SIGTERM" in err and "rerun the same command" in err
         deadline = time.monotonic() + 5
-        while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        while any(alive(p) for p in workers) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert len(workers) >= 2 and not [p for p in workers if _alive(p)], "workers leaked"
+        assert len(workers) >= 2 and not [p for p in workers if alive(p)], "workers leaked"
     finally:
         if proc.poll() is None:
             proc.kill()
         proc.wait()
         for p in workers:
-            if _alive(p):
+            if alive(p):
                 os.kill(p, signal.SIGKILL)
     partial = TrajectoryStore(out).episode_ids
     assert 1 <= len(partial) <= N_CLIPS
