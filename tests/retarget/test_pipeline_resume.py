@@ -108,6 +108,9 @@ def test_process_pool_equals_in_process_run(corpus, reference, tmp_path):
                  progress=False, report=False)  # fmt: skip
     assert s.ok == N_CLIPS and s.failed == 0
     assert_same(episodes(out), episodes(reference))
+    # stored in clip order, not in the order the two workers finish: training reads the store
+    # in its order, so a completion order would change the policies from run to run
+    assert TrajectoryStore(out).episode_ids == TrajectoryStore(reference).episode_ids
 
 
 @pytest.mark.slow
@@ -121,6 +124,7 @@ def test_ray_engine_equals_local(corpus, reference, tmp_path):
                  workers=2, config=FAST, progress=False, report=False)  # fmt: skip
     assert s.ok == N_CLIPS
     assert_same(episodes(out), episodes(reference))
+    assert TrajectoryStore(out).episode_ids == TrajectoryStore(reference).episode_ids
 
 
 @pytest.mark.slow

@@ -34,8 +34,9 @@ log = logging.getLogger(__name__)
 HUMAN_SEED = 0  # the human corpus is one fixed "internet": the same clips for every cell
 # Bumped when the retargeting of human clips changes what a dataset holds, so that a cache made
 # by older code is not reused (2: camera anchoring, the palm-down nominal wrist, left hands
-# mirrored, the surface-height rescale)
-HUMAN_DATASET_VERSION = 2
+# mirrored, the surface-height rescale; 3: clips stored in clip order, not in the order the
+# workers finish them, which made VideoDex's numbers vary from run to run)
+HUMAN_DATASET_VERSION = 3
 ROBOT_SEED = 0  # the robot demos too: training seeds vary the optimisation, not the data
 
 

@@ -261,9 +261,10 @@ def retarget(
     stopped: JobInterrupted | None = None
     with stop_on_signals():
         # in this process (process_clip pins its threads: the pool's numbers), a process pool or
-        # Ray tasks; as the clips finish
+        # Ray tasks; stored in clip order (not as they finish), so a fresh run's dataset, and
+        # every policy trained on it, is the same from run to run
         results = run_map(process_clip, todo, cfg, workers=workers, engine=engine,
-                          name=_clip_name)  # fmt: skip
+                          name=_clip_name, ordered=True)  # fmt: skip
         try:
             for outcome in results:
                 res = outcome.value if outcome.ok else _failed_clip(outcome)
