@@ -46,6 +46,19 @@ class EncoderInit(enum.StrEnum):
     RANDOM = "random"
 
 
+class VisualObjective(enum.StrEnum):
+    """How the in-project visual prior is trained (`EncoderInit.VISUAL_PRIOR`).
+
+    time-contrastive: R3M's objective on the human clips' frames (`policy.visual_pretrain`), the
+    paper's visual prior. localise: point at the object a hand is about to take, in human frames
+    and in robot-camera frames of the workspace with train objects (`policy.visual_localise`),
+    so that the features mean the same place in both worlds.
+    """
+
+    TIME_CONTRASTIVE = "time-contrastive"
+    LOCALISE = "localise"
+
+
 @dataclasses.dataclass(frozen=True)
 class Recipe:
     """How one policy is made. Defaults are the paper's VideoDex."""
@@ -131,8 +144,13 @@ class Scale:
     # network) or keep it frozen with cached features (the CPU budget of quick / demo). Pick,
     # 120 demos, tiny encoder, 30 episodes: frozen 64 px 0.50, trained 64 px 0.57, 128 px 0.67.
     freeze_encoder: bool = False
+    # The visual prior's objective (`VisualObjective`) and, for `localise`, the robot-camera
+    # workspace frames per task it sees (train objects only)
+    visual_objective: VisualObjective = VisualObjective.TIME_CONTRASTIVE
+    workspace_frames: int = 150
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         for name in ("human_clips", "eval_episodes", "image_size", "workers"):
             if getattr(self, name) < 1:
@@ -189,7 +207,10 @@ SCALES: dict[str, Scale] = {
         eval_episodes=30,
         seeds=(0,),
         image_size=64,
-        visual_steps=300,
+        # the localising prior (the time-contrastive one, 300 steps, placed the object to
+        # 4.1 cm on the head camera and did not carry from human to robot frames)
+        visual_steps=1500,
+        visual_objective=VisualObjective.LOCALISE,
         encoder="tiny",
         freeze_encoder=True,
     ),

@@ -22,7 +22,7 @@ import numpy as np
 from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import Embodiment, Task
 from videodex.experiments.cache import StageCache
-from videodex.experiments.recipe import EncoderInit, Learner, Recipe, Scale
+from videodex.experiments.recipe import EncoderInit, Learner, Recipe, Scale, VisualObjective
 from videodex.geometry.workspace import WristAnchor
 from videodex.robots.cameras import DEFAULT_CAMERA, PolicyCamera, camera_pose
 
@@ -37,6 +37,9 @@ HUMAN_SEED = 0  # the human corpus is one fixed "internet": the same clips for e
 # mirrored, the surface-height rescale; 3: clips stored in clip order, not in the order the
 # workers finish them, which made VideoDex's numbers vary from run to run)
 HUMAN_DATASET_VERSION = 3
+# the robot-camera workspace frames of the localising visual prior: train objects, episodes of
+# their own seed (the demos take ROBOT_SEED, evaluation its own), never a demonstration
+WORKSPACE_SEED = 101
 ROBOT_SEED = 0  # the robot demos too: training seeds vary the optimisation, not the data
 
 
@@ -270,9 +273,11 @@ def visual_prior(
     tasks: tuple[Task, ...],
     encoder: str,
     *,
+    camera: PolicyCamera = DEFAULT_CAMERA,
     compute: Compute | None = None,
 ) -> Path:
-    """An R3M-style encoder pretrained in the project on the human corpora of `tasks`, on
+    """The in-project visual prior of `scale.visual_objective`, pretrained on the human corpora
+    of `tasks` (and, to localise, on `camera`'s frames of their robot workspaces), on
     `compute`'s device and precision (default: `default_compute()`)."""
     compute = compute or default_compute()
     from videodex.experiments import visual_data
@@ -287,6 +292,20 @@ def visual_prior(
         "image": scale.image_size,
         **compute_key(compute),
     }
+    if scale.visual_objective is VisualObjective.LOCALISE:
+        key.update(objective=scale.visual_objective.value, camera=camera_pose(camera).to_dict(),
+                   workspace=scale.workspace_frames, workspace_seed=WORKSPACE_SEED)  # fmt: skip
+        return (
+            cache.run(
+                "visual-prior",
+                key,
+                lambda out: _localiser(
+                    out, scale, tasks, corpora, encoder, PolicyCamera(camera), compute
+                ),
+            )
+            / "visual"
+            / "encoder.pt"
+        )
 
     def make(out: Path) -> dict[str, Any]:
         specs = visual_data.find_videos([corpus_paths(c)[0] for c in corpora])
@@ -299,6 +318,28 @@ def visual_prior(
         return _plain(res)
 
     return cache.run("visual-prior", key, make) / "visual" / "encoder.pt"
+
+
+def _localiser(out: Path, scale: Scale, tasks: tuple[Task, ...], corpora: list[Path],
+               encoder: str, camera: PolicyCamera, compute: Compute) -> dict[str, Any]:  # fmt: skip
+    from videodex.experiments import visual_data
+    from videodex.policy import visual_localise as vl
+
+    specs = visual_data.find_videos([corpus_paths(c)[0] for c in corpora])
+    h_img, h_uv = visual_data.object_frames(specs, progress=True)
+    r_img, r_uv = visual_data.workspace_frames(
+        [t.value for t in tasks], camera.value, per_task=scale.workspace_frames,
+        seed=WORKSPACE_SEED, progress=True,
+    )  # fmt: skip
+    frames = vl.LocaliseFrames(
+        np.concatenate([h_img, r_img]),
+        np.concatenate([h_uv, r_uv]),
+        np.r_[np.full(len(h_img), vl.HUMAN, np.int8), np.full(len(r_img), vl.ROBOT, np.int8)],
+    )
+    cfg = vl.LocaliseConfig(encoder=encoder, image_size=scale.image_size,
+                            steps=scale.visual_steps, device=compute.device,
+                            bf16=compute.bf16)  # fmt: skip
+    return _plain(vl.pretrain_localiser(frames, out / "visual", cfg))
 
 
 def _plain(obj: Any) -> dict[str, Any]:

@@ -171,3 +171,117 @@ def synthetic_clips(
             img[m] = (0.95, 0.1, 0.1)
             frames[c, t] = (np.clip(img, 0, 1) * 255).astype(np.uint8)
     return FrameClips.from_array(frames)
+
+
+# ------------------------------------------------------------------ the localising prior's frames
+def object_frames(
+    specs: Sequence[ClipSpec], *, per_clip: int = 8, size: int = 128, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Human frames before the grasp, each with the pixel of the object the hand will take.
+
+    Per clip, `per_clip` frames evenly from the action's start to two frames before the grasp,
+    centre-cropped square and resized to `size` as a clip's first image is
+    (`retarget.pipeline_clip.first_image`). The object's pixel is what a hand-object detector
+    gives on real clips (EPIC-KITCHENS-100 ships such detections); the synthetic corpus takes it
+    from its ground truth (`<clip>.gt.npz`: camera and object poses, intrinsics), and a clip
+    without one is refused by name. Returns images (N, size, size, 3) uint8 and targets (N, 2)
+    float32, the pixel normalised to [-1, 1] over the square (frames whose object is behind the
+    camera or outside the square are left out).
+    """
+    from tqdm import tqdm
+
+    from videodex.retarget.pipeline_clip import first_image
+    from videodex.video.decode import iter_frames
+
+    images, targets = [], []
+    for spec in tqdm(specs, desc="object frames", disable=not progress):
+        gt_path = spec.video.with_name(spec.video.stem + ".gt.npz")
+        if not gt_path.exists():
+            raise VisualDataError(
+                f"{spec.video}: no object annotation ({gt_path.name}); the localising prior "
+                "needs the active object's position in each frame (hand-object detections)"
+            )
+        with np.load(gt_path) as gt:
+            meta = json.loads(str(gt["meta"]))
+            T_cam, T_obj = gt["T_world_cam"], gt["T_world_object"]
+            frame_index = gt["frame_index"]
+        K = meta["intrinsics"]
+        grasp = int(meta["phases"]["grasp"] * meta["fps"])
+        first = int(meta["first_action"])
+        want = set(np.linspace(first, max(first, grasp - 2), per_clip).round().astype(int).tolist())
+        row = {int(f): i for i, f in enumerate(frame_index)}
+        for _, idx, frame in iter_frames(spec.video):
+            if idx not in want or idx not in row:
+                continue
+            i = row[idx]
+            p = np.linalg.solve(T_cam[i], T_obj[i][:, 3])
+            if p[2] <= 1e-3:
+                continue
+            u = K["fx"] * p[0] / p[2] + K["cx"]
+            v = K["fy"] * p[1] / p[2] + K["cy"]
+            h, w = frame.shape[:2]
+            side = min(h, w)
+            x0, y0 = (w - side) / 2, (h - side) / 2
+            uv = np.array([(u - x0) / side * 2 - 1, (v - y0) / side * 2 - 1], np.float32)
+            if np.abs(uv).max() > 1:
+                continue
+            images.append(first_image(frame, (size, size)))
+            targets.append(uv)
+    if not images:
+        raise VisualDataError(
+            f"none of the {len(specs)} clips gave a frame with its object in view"
+        )
+    return np.stack(images), np.stack(targets)
+
+
+def workspace_frames(
+    tasks: Sequence[str], camera: str, *, per_task: int, seed: int, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Robot-camera frames of the simulated workspace, each with its object's pixel.
+
+    Episodes `0 .. per_task - 1` of seed `seed` on each task's train objects (never a test
+    object), reset as an evaluation would and rendered from `camera` at the policy's 128 px;
+    no demonstration is run, so no action is seen. Returns images (N, 128, 128, 3) uint8 and
+    targets (N, 2) float32 in [-1, 1] (objects outside the image are left out).
+    """
+    import logging
+
+    import mujoco
+    from tqdm import tqdm
+
+    from videodex.robots.cameras import camera_pose
+    from videodex.sim.env import SimEnv
+    from videodex.sim.scene import IMAGE_SIZE
+    from videodex.sim.tasks import make_episodes
+
+    pose = camera_pose(camera)
+    T_cam_base = np.linalg.inv(pose.T_base_cam())
+    f = (IMAGE_SIZE / 2) / np.tan(np.radians(pose.fovy) / 2)
+    images, targets = [], []
+    envs: dict[tuple[str, str], SimEnv] = {}
+    try:
+        for task in tasks:
+            eps = make_episodes(task, "train", "leap", per_task, seed=seed)
+            for ep in tqdm(eps, desc=f"workspace frames {task}", disable=not progress):
+                env = envs.get((task, ep.variant))
+                if env is None:
+                    env = envs[(task, ep.variant)] = SimEnv(task, ep.variant, "leap")
+                if mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, "object") < 0:
+                    logging.getLogger(__name__).info(
+                        "workspace frames: task %s has no free object to point at; skipped", task
+                    )
+                    break
+                env.reset(ep)
+                img = env.first_image(IMAGE_SIZE, camera)
+                p = T_cam_base @ np.r_[env.data.body("object").xpos, 1.0]
+                uv = np.array([f * p[0] / p[2], f * p[1] / p[2]], np.float32) / (IMAGE_SIZE / 2)
+                if p[2] <= 1e-3 or np.abs(uv).max() > 1:
+                    continue
+                images.append(img)
+                targets.append(uv)
+    finally:
+        for env in envs.values():
+            env.close()
+    if not images:
+        raise VisualDataError(f"no workspace frame of {list(tasks)} shows its object")
+    return np.stack(images), np.stack(targets)
