@@ -84,5 +84,26 @@ def test_it_learns_to_point_at_the_object_in_both_worlds(tmp_path):
         assert (tmp_path / name).exists(), name
     from videodex.policy.encoders import build_encoder
 
+    # the saved tiny encoder keeps its point head: what the policy sees is the object's pixel
     enc = build_encoder("tiny", tmp_path / "encoder.pt", weights_format="videodex")
-    assert enc.out_dim == 192
+    assert enc.out_dim == 2
+    frames = two_worlds()
+    again = vl.localise_error(vl.Pointer(enc), frames.images[:20], frames.target[:20], 32,
+                              torch.device("cpu"))  # fmt: skip
+    assert again.max() < 0.2
+
+
+def test_tiny_readouts_and_their_sizes():
+    from videodex.policy.encoders import UnknownEncoderError, build_encoder
+
+    x = torch.rand(2, 3, 32, 32)
+    assert build_encoder("tiny")(x).shape == (2, 192)
+    assert build_encoder("tiny", readout="point")(x).shape == (2, 2)
+    both = build_encoder("tiny", readout="both")
+    assert both(x).shape == (2, 194)
+    assert both.identity.arch_dict == {"readout": "both"}
+    assert build_encoder("tiny").identity.arch_dict == {}  # old files and keys stand
+    with pytest.raises(UnknownEncoderError, match="readout"):
+        build_encoder("tiny", readout="where")
+    assert vl.Pointer(build_encoder("tiny")).head is not None  # features: a head of its own
+    assert vl.Pointer(both).head is None

@@ -148,6 +148,8 @@ class Scale:
     # workspace frames per task it sees (train objects only)
     visual_objective: VisualObjective = VisualObjective.TIME_CONTRASTIVE
     workspace_frames: int = 150
+    # what a tiny localising encoder gives the policy (`policy.encoders.tiny.TinyReadout`)
+    visual_readout: str = "point"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))

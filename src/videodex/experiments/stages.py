@@ -294,7 +294,8 @@ def visual_prior(
     }
     if scale.visual_objective is VisualObjective.LOCALISE:
         key.update(objective=scale.visual_objective.value, camera=camera_pose(camera).to_dict(),
-                   workspace=scale.workspace_frames, workspace_seed=WORKSPACE_SEED)  # fmt: skip
+                   workspace=scale.workspace_frames, workspace_seed=WORKSPACE_SEED,
+                   readout=scale.visual_readout)  # fmt: skip
         return (
             cache.run(
                 "visual-prior",
@@ -337,8 +338,8 @@ def _localiser(out: Path, scale: Scale, tasks: tuple[Task, ...], corpora: list[P
         np.r_[np.full(len(h_img), vl.HUMAN, np.int8), np.full(len(r_img), vl.ROBOT, np.int8)],
     )
     cfg = vl.LocaliseConfig(encoder=encoder, image_size=scale.image_size,
-                            steps=scale.visual_steps, device=compute.device,
-                            bf16=compute.bf16)  # fmt: skip
+                            steps=scale.visual_steps, readout=scale.visual_readout,
+                            device=compute.device, bf16=compute.bf16)  # fmt: skip
     return _plain(vl.pretrain_localiser(frames, out / "visual", cfg))
 
 

@@ -20,8 +20,10 @@ object, never a demonstration: no action is seen).
 
 Objective: smooth-L1 (beta 0.1) between a two-layer head on the encoder's features and the
 target, each batch half human and half robot frames. Augmentation, per frame: a random
-crop-and-shift (the target moves with it), colour gain / offset, grayscale. The head is not
-saved: the policy sees the encoder's features.
+crop-and-shift (the target moves with it), colour gain / offset, grayscale. A tiny encoder
+keeps its head (`TinyReadout`): the policy then sees the object's pixel (`point`, the default)
+or the pixel beside the features (`both`); any other encoder's head is not saved and the policy
+sees its features.
 
 Outputs in `out/`: `encoder.pt` ("videodex" weights), `config.json`, `metrics.csv`,
 `result.json` (held-out pixel error per domain against always answering the mean), `report.md`.
@@ -46,7 +48,8 @@ from videodex.errors import VideodexError
 from videodex.policy.augment import to_float
 from videodex.policy.config import to_dict
 from videodex.policy.device import Device
-from videodex.policy.encoders import Encoder, build_encoder, save_encoder
+from videodex.policy.encoders import Encoder, EncoderName, build_encoder, save_encoder
+from videodex.policy.encoders.tiny import TinyReadout
 
 __all__ = [
     "LocaliseConfig",
@@ -92,7 +95,9 @@ class LocaliseFrames:
 class LocaliseConfig:
     """encoder: an `EncoderName` value; image_size: px (square, what the policy sees); steps and
     batch_size (half human, half robot); val_fraction: frames of each domain held out for the
-    report; scale_min: the smallest random crop (a fraction of the side)."""
+    report; scale_min: the smallest random crop (a fraction of the side); readout: what a tiny
+    encoder saved here gives the policy (`TinyReadout`: the point by default, so the policy
+    sees a place that means the same in both worlds; other encoders give their features)."""
 
     encoder: str = "tiny"
     image_size: int = 64
@@ -101,12 +106,17 @@ class LocaliseConfig:
     lr: float = 1e-3
     val_fraction: float = 0.1
     scale_min: float = 0.8
+    readout: TinyReadout = TinyReadout.POINT
     seed: int = 0
     device: Device = Device.AUTO
     bf16: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "device", Device(self.device))
+        try:
+            object.__setattr__(self, "readout", TinyReadout(self.readout))
+        except ValueError:
+            raise LocaliseError(f"unknown readout {self.readout!r}") from None
         for name in ("image_size", "steps", "batch_size"):
             if getattr(self, name) < 1:
                 raise LocaliseError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -154,21 +164,39 @@ def _augment(x: torch.Tensor, y: torch.Tensor, cfg: LocaliseConfig, g: torch.Gen
     return x.clamp(0, 1), y
 
 
+class Pointer(nn.Module):
+    """The encoder and what turns its output into the object's pixel: its own point readout
+    (tiny, `readout` point / both: the last two outputs, saved with the encoder) or a head of
+    this module's (any other encoder: trained here, not saved)."""
+
+    def __init__(self, encoder: Encoder) -> None:
+        super().__init__()
+        self.encoder = encoder
+        own = getattr(encoder, "readout", TinyReadout.FEATURES) is not TinyReadout.FEATURES
+        self.head = None if own else _head(encoder.out_dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.encoder(x)
+        return out[:, -2:] if self.head is None else self.head(out)
+
+
+def build_pointer(cfg: LocaliseConfig) -> Pointer:
+    arch = {"readout": cfg.readout} if cfg.encoder == EncoderName.TINY.value else {}
+    return Pointer(build_encoder(cfg.encoder, **arch))
+
+
 def localise_error(
-    encoder: Encoder, head: nn.Module, images: np.ndarray, target: np.ndarray, size: int,
-    device: torch.device,
-) -> np.ndarray:  # fmt: skip
+    pointer: nn.Module, images: np.ndarray, target: np.ndarray, size: int, device: torch.device
+) -> np.ndarray:
     """Mean |prediction - target| per axis (2,) over the given frames, in eval mode."""
-    was = encoder.training
-    encoder.eval()
-    head.eval()
+    was = pointer.training
+    pointer.eval()
     preds = []
     with torch.inference_mode():
         for i in range(0, len(images), 128):
             x = to_float(torch.from_numpy(images[i : i + 128]), size).to(device)
-            preds.append(head(encoder(x)).float().cpu().numpy())
-    encoder.train(was)
-    head.train(was)
+            preds.append(pointer(x).float().cpu().numpy())
+    pointer.train(was)
     return np.abs(np.concatenate(preds) - target).mean(0)
 
 
@@ -193,9 +221,8 @@ def pretrain_localiser(
     t0 = time.perf_counter()
     device = torch.device(cfg.device.resolve())
     torch.manual_seed(cfg.seed)
-    encoder = build_encoder(cfg.encoder).to(device)
-    head = _head(encoder.out_dim).to(device)
-    opt = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=cfg.lr)
+    pointer = build_pointer(cfg).to(device)
+    opt = torch.optim.Adam(pointer.parameters(), lr=cfg.lr)
     train, val = _split(frames, cfg)
     g = torch.Generator().manual_seed(cfg.seed)
     half = cfg.batch_size // 2
@@ -203,7 +230,7 @@ def pretrain_localiser(
     target = torch.from_numpy(frames.target.astype(np.float32))
     rows: list[dict[str, Any]] = []
     loss = torch.zeros(())
-    encoder.train()
+    pointer.train()
     for step in tqdm(range(cfg.steps), desc="localising prior", disable=not progress):
         pick = [train[d][torch.randint(len(train[d]), (half,), generator=g).numpy()]
                 for d in (HUMAN, ROBOT)]  # fmt: skip
@@ -211,7 +238,7 @@ def pretrain_localiser(
         x = to_float(images[idx], cfg.image_size).to(device)
         x, y = _augment(x, target[idx].to(device), cfg, g)
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
-            pred = head(encoder(x)).float()
+            pred = pointer(x).float()
         loss = F.smooth_l1_loss(pred, y, beta=0.1)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -222,13 +249,13 @@ def pretrain_localiser(
     for d, name in ((HUMAN, "human"), (ROBOT, "robot")):
         ids = val[d] if len(val[d]) else train[d]
         tgt = frames.target[ids]
-        error[name] = localise_error(encoder, head, frames.images[ids], tgt, cfg.image_size,
+        error[name] = localise_error(pointer, frames.images[ids], tgt, cfg.image_size,
                                      device).round(4).tolist()  # fmt: skip
         mean = frames.target[train[d]].mean(0)
         mean_error[name] = np.abs(tgt - mean).mean(0).round(4).tolist()
     res = LocaliseResult(cfg.steps, float(loss), error, mean_error, time.perf_counter() - t0)
     counts = {n: int((frames.domain == d).sum()) for d, n in ((HUMAN, "human"), (ROBOT, "robot"))}
-    save_encoder(encoder.cpu(), out / "encoder.pt",
+    save_encoder(pointer.encoder.cpu(), out / "encoder.pt",
                  meta={"trained": "localise", "frames": counts})  # fmt: skip
     atomic_write_json(out / "config.json", {**to_dict(cfg), "frames": counts})
     atomic_write_csv(out / "metrics.csv", ["step", "loss"], rows)

@@ -6,9 +6,16 @@ coordinates of each channel's activation, 2 x 4w values in [-1, 1], as in deep s
 autoencoders). out_dim = 12 * width (192 for the default width 16). A plain average pool throws
 away where things are, which a reaching policy needs. Not a visual prior: always random init or
 our own ("videodex") checkpoints.
+
+`readout` (`TinyReadout`): `features` (the above), `point` (a two-layer head on those features
+giving the object's pixel, u and v in [-1, 1]: out_dim 2; trained by the localising visual
+prior, `videodex.policy.visual_localise`) or `both` (the features and the point: 12 * width + 2).
+A point means the same place in a human frame and a robot frame, where free features need not.
 """
 
 from __future__ import annotations
+
+import enum
 
 import torch
 from torch import Tensor, nn
@@ -16,14 +23,37 @@ from torch import Tensor, nn
 from videodex.policy.encoders.base import Encoder, EncoderName, UnknownEncoderError
 
 
-class TinyEncoder(Encoder):
-    """(B, 3, H, W) -> (B, 12 * width)."""
+class TinyReadout(enum.StrEnum):
+    """What the tiny encoder gives the policy (module docstring)."""
 
-    def __init__(self, width: int = 16) -> None:
+    FEATURES = "features"
+    POINT = "point"
+    BOTH = "both"
+
+
+POINT_HIDDEN = 128  # width of the point head
+
+
+class TinyEncoder(Encoder):
+    """(B, 3, H, W) -> (B, 12 * width), or the object's pixel (B, 2), or both."""
+
+    def __init__(self, width: int = 16, readout: TinyReadout | str = TinyReadout.FEATURES) -> None:
         if not isinstance(width, int) or width < 1:
             raise UnknownEncoderError(f"tiny encoder width must be a positive int, got {width!r}")
-        arch = {} if width == 16 else {"width": width}
-        super().__init__(EncoderName.TINY, out_dim=12 * width, arch=arch)
+        try:
+            readout = TinyReadout(readout)
+        except ValueError:
+            valid = ", ".join(r.value for r in TinyReadout)
+            raise UnknownEncoderError(f"tiny readout {readout!r}: expected {valid}") from None
+        arch: dict = {} if width == 16 else {"width": width}
+        if readout is not TinyReadout.FEATURES:
+            arch["readout"] = readout.value
+        n_feat = 12 * width
+        out_dim = {TinyReadout.FEATURES: n_feat, TinyReadout.POINT: 2,
+                   TinyReadout.BOTH: n_feat + 2}[readout]  # fmt: skip
+        super().__init__(EncoderName.TINY, out_dim=out_dim, arch=arch)
+        self.readout = readout
+        self.n_features = n_feat
         widths = (width, 2 * width, 4 * width, 4 * width)
         layers: list[nn.Module] = []
         c_in = 3
@@ -31,9 +61,21 @@ class TinyEncoder(Encoder):
             layers += [nn.Conv2d(c_in, c, kernel_size=3, stride=2, padding=1), nn.ReLU()]
             c_in = c
         self.features = nn.Sequential(*layers)
+        if readout is not TinyReadout.FEATURES:
+            self.point = nn.Sequential(
+                nn.Linear(n_feat, POINT_HIDDEN), nn.ReLU(), nn.Linear(POINT_HIDDEN, 2)
+            )
 
     def forward_features(self, x: Tensor) -> Tensor:
         """(B, 3, H, W) normalised -> (B, out_dim)."""
+        f = self.pooled(x)
+        if self.readout is TinyReadout.FEATURES:
+            return f
+        p = self.point(f)
+        return p if self.readout is TinyReadout.POINT else torch.cat([f, p], dim=1)
+
+    def pooled(self, x: Tensor) -> Tensor:
+        """(B, 3, H, W) normalised -> (B, 12 * width): average pool and spatial softmax."""
         f = self.features(x)
         b, c, h, w = f.shape
         attn = torch.softmax(f.flatten(2), dim=2).view(b, c, h, w)
