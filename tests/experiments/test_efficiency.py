@@ -64,14 +64,20 @@ def test_report_names_every_point_and_difference():
 
 @pytest.mark.slow
 def test_quick_study_end_to_end_and_resumes(tmp_path):
+    # the demo scale's localising visual prior (the quick scale's own is time-contrastive)
     scale = dataclasses.replace(SCALES["quick"], workers=1, robot_demos=4, eval_episodes=2,
-                                human_clips=4)  # fmt: skip
+                                human_clips=4, visual_objective="localise",
+                                workspace_frames=6)  # fmt: skip
     kw = dict(cache_root=tmp_path / "cache", tasks=("pick",), counts=(2,))
     res = run_efficiency(tmp_path / "eff", scale, "quick", **kw)
     assert {p["row"] for p in res["points"]} == {"VideoDex", "BC-NDP", "VideoDex-PaperFit"}
     assert all(p["n"] == 2 and p["error"] is None for p in res["points"])
     assert {d["row"] for d in res["differences"]} == {"VideoDex", "VideoDex-PaperFit"}
     assert (tmp_path / "eff" / "efficiency.png").stat().st_size > 0
+    report = (tmp_path / "eff" / "report.md").read_text()
+    assert "## Diagnostics" in report and "human fit on robot" in report  # the transfer probe
+    prior = json.loads(next((tmp_path / "cache" / "visual-prior").glob("*/key.json")).read_text())
+    assert prior["objective"] == "localise" and prior["readout"] == "point"
     assert json.loads((tmp_path / "eff" / "results.json").read_text())["points"]
     again = run_efficiency(tmp_path / "eff2", scale, "quick", **kw)  # every cell cached
     assert again["points"] == res["points"] and again["wall_s"] < res["wall_s"]

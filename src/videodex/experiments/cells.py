@@ -46,6 +46,23 @@ def encoder_weights(ctx: Context, recipe: Recipe) -> tuple[str | None, str]:
     return str(path), "videodex"
 
 
+def weights_key(ctx: Context, weights: str | None) -> str | None:
+    """What names a policy's encoder weights in its key: a visual-prior stage of this cache by
+    its path in the cache (its key folder), a user's file by its sha256 (a file replaced in
+    place is another encoder). The folder holding the file is not enough: every visual prior's
+    encoder lies in a folder named `visual`, so policies trained on two different priors
+    shared one key."""
+    if weights is None:
+        return None
+    path = Path(weights).resolve()
+    try:
+        return str(path.relative_to(ctx.cache.root.resolve()))
+    except ValueError:
+        from videodex.policy.encoders.weights import file_sha256
+
+        return file_sha256(path)
+
+
 def train_policy(ctx: Context, recipe: Recipe, task: Task, seed: int) -> Path:
     """The trained policy of `recipe` on `task` with training seed `seed` (a checkpoint path for
     the policy trainer, a folder for CQL)."""
@@ -68,7 +85,7 @@ def train_policy(ctx: Context, recipe: Recipe, task: Task, seed: int) -> Path:
         "seed": seed,
         "robot": robot.parent.name,
         "human": None if human is None else human.parent.name,
-        "weights": None if weights is None else Path(weights).parent.name,
+        "weights": weights_key(ctx, weights),
         "steps": [scale.pretrain_steps, scale.finetune_steps],
         "image": scale.image_size,
         "frozen": scale.freeze_encoder,

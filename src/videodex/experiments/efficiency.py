@@ -166,7 +166,26 @@ def run_efficiency(
                     p.error = f"{type(e).__name__}: {e}"
                     log.exception("efficiency %s %s %d failed", label, task.value, count)
                 _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute)
-    return _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute)
+    extra = _diagnostics(ctx, table, use_tasks, points)
+    return _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute, extra)
+
+
+def _diagnostics(ctx: Context, table: dict[str, Recipe], tasks: tuple[Task, ...],
+                 points: list[Point]) -> list[str] | None:  # fmt: skip
+    """The Diagnostics section (`experiments.diagnostics`: the localisation and cross-domain
+    probes of the visual prior, the two kinds of wrist paths) for the first row that pretrains
+    on human clips, over the tasks where it ran. A failure is reported, not raised."""
+    from videodex.experiments.diagnostics import diagnose
+
+    label = next((k for k, r in table.items() if r.uses_human and r.human_task is None), None)
+    ran = {p.task for p in points if p.row == label and not p.error and p.n}
+    if label is None or not ran:
+        return None
+    try:
+        return diagnose(ctx, table[label], tuple(t for t in tasks if t.value in ran))
+    except Exception as e:  # the study is the result; the section says what went wrong
+        log.exception("efficiency diagnostics failed")
+        return ["## Diagnostics", "", f"Not computed: {type(e).__name__}: {e}", ""]
 
 
 def differences(points: list[Point]) -> list[dict[str, Any]]:
@@ -186,7 +205,7 @@ def differences(points: list[Point]) -> list[dict[str, Any]]:
 
 
 def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], seconds: float,
-           compute: Compute) -> dict[str, Any]:  # fmt: skip
+           compute: Compute, diagnostics: list[str] | None = None) -> dict[str, Any]:  # fmt: skip
     results = {"scale": scale_name, "scale_config": scale.to_dict(),
                "compute": compute.to_dict(), "split": SPLIT,
                "points": [p.to_dict() for p in points], "differences": differences(points),
@@ -196,7 +215,8 @@ def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], second
         atomic_write_bytes(out / "efficiency.png", plot(results))
     except Exception:  # a report without its plot is still a report
         log.exception("efficiency plot failed")
-    atomic_write_text(out / "report.md", "\n".join(markdown(results)) + "\n")
+    lines = markdown(results) + ([""] + diagnostics if diagnostics else [])
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     return results
 
 

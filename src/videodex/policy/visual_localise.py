@@ -253,7 +253,7 @@ def pretrain_localiser(
                                      device).round(4).tolist()  # fmt: skip
         mean = frames.target[train[d]].mean(0)
         mean_error[name] = np.abs(tgt - mean).mean(0).round(4).tolist()
-    res = LocaliseResult(cfg.steps, float(loss), error, mean_error, time.perf_counter() - t0)
+    res = LocaliseResult(cfg.steps, loss.item(), error, mean_error, time.perf_counter() - t0)
     counts = {n: int((frames.domain == d).sum()) for d, n in ((HUMAN, "human"), (ROBOT, "robot"))}
     save_encoder(pointer.encoder.cpu(), out / "encoder.pt",
                  meta={"trained": "localise", "frames": counts})  # fmt: skip

@@ -1,0 +1,26 @@
+"""A policy's key names the encoder weights it was trained from: two visual priors (or two
+versions of a user's file) never share a trained policy."""
+
+from __future__ import annotations
+
+from videodex.data.trajectory import Task
+from videodex.experiments.cache import StageCache
+from videodex.experiments.cells import Context, weights_key
+from videodex.experiments.recipe import SCALES
+
+
+def test_two_visual_priors_and_two_user_files_get_two_keys(tmp_path):
+    ctx = Context(StageCache(tmp_path / "cache"), SCALES["quick"], (Task.PICK,))
+    a = tmp_path / "cache" / "visual-prior" / "aaaa" / "visual" / "encoder.pt"
+    b = tmp_path / "cache" / "visual-prior" / "bbbb" / "visual" / "encoder.pt"
+    for p in (a, b):
+        p.parent.mkdir(parents=True)
+        p.write_bytes(b"weights")
+    assert weights_key(ctx, str(a)) != weights_key(ctx, str(b))  # same file name, same bytes
+    assert weights_key(ctx, str(a)) == "visual-prior/aaaa/visual/encoder.pt"
+    user = tmp_path / "r3m.pt"
+    user.write_bytes(b"one")
+    first = weights_key(ctx, str(user))
+    user.write_bytes(b"two")  # replaced in place: another encoder
+    assert weights_key(ctx, str(user)) != first
+    assert weights_key(ctx, None) is None
