@@ -215,7 +215,7 @@ def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], second
         atomic_write_bytes(out / "efficiency.png", plot(results))
     except Exception:  # a report without its plot is still a report
         log.exception("efficiency plot failed")
-    lines = markdown(results) + ([""] + diagnostics if diagnostics else [])
+    lines = markdown(results) + (["", *diagnostics] if diagnostics else [])
     atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     return results
 
