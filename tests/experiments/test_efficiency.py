@@ -8,6 +8,7 @@ import pytest
 
 from videodex.experiments.efficiency import (
     Point,
+    baseline_of,
     differences,
     markdown,
     paired_difference,
@@ -58,7 +59,7 @@ def test_report_names_every_point_and_difference():
            "points": [p.to_dict() for p in pts], "differences": differences(pts), "wall_s": 1.0}  # fmt: skip
     text = "\n".join(markdown(res))
     assert "0.67 [" in text and "0.33 [" in text and "failed" in text
-    assert "| VideoDex | pick | 10 | +0.333 |" in text
+    assert "| VideoDex | BC-NDP | pick | 10 | +0.333 |" in text
     assert "boom" in text
 
 
@@ -77,10 +78,18 @@ def test_quick_study_end_to_end_and_resumes(tmp_path):
     report = (tmp_path / "eff" / "report.md").read_text()
     assert "## Diagnostics" in report and "human fit on robot" in report  # the transfer probe
     prior = json.loads(next((tmp_path / "cache" / "visual-prior").glob("*/key.json")).read_text())
-    assert prior["objective"] == "localise" and prior["readout"] == "point"
+    assert prior["objective"] == "localise" and prior["readout"] == "features"
     assert json.loads((tmp_path / "eff" / "results.json").read_text())["points"]
     again = run_efficiency(tmp_path / "eff2", scale, "quick", **kw)  # every cell cached
     assert again["points"] == res["points"] and again["wall_s"] < res["wall_s"]
     with pytest.raises(ConfigError, match="collects"):
         run_efficiency(tmp_path / "x", scale, "quick", cache_root=tmp_path / "cache",
                        tasks=("pick",), counts=(50,))  # fmt: skip
+
+
+def test_a_variant_row_is_paired_with_its_own_baseline():
+    rows = {"VideoDex", "BC-NDP", "VideoDex-Point", "BC-NDP-Point", "VideoDex-PaperFit"}
+    assert baseline_of("VideoDex-Point", rows) == "BC-NDP-Point"
+    assert baseline_of("VideoDex-PaperFit", rows) == "BC-NDP"  # no BC-NDP-PaperFit
+    assert baseline_of("BC-NDP-Point", rows) == "BC-NDP"
+    assert baseline_of("VideoDex", rows) == "BC-NDP"

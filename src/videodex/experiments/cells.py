@@ -42,7 +42,8 @@ def encoder_weights(ctx: Context, recipe: Recipe) -> tuple[str | None, str]:
     if recipe.encoder_init is EncoderInit.RANDOM:
         return None, "auto"
     path = stages.visual_prior(ctx.cache, ctx.scale, ctx.visual_tasks, recipe.encoder,
-                               camera=recipe.camera, compute=ctx.compute)  # fmt: skip
+                               camera=recipe.camera, readout=recipe.visual_readout,
+                               compute=ctx.compute)  # fmt: skip
     return str(path), "videodex"
 
 

@@ -56,6 +56,9 @@ EXTRA_ROWS: dict[str, Recipe] = {
     ORACLE_ROW: Recipe(method=Method.BC_NDP, oracle=True),
     "BC-NDP-Front": Recipe(method=Method.BC_NDP, camera=PolicyCamera.FRONT),
     "VideoDex-Front": Recipe(wrist_anchor=WristAnchor.PAPER_FIT, camera=PolicyCamera.FRONT),
+    # the localising prior's point readout: the policy sees only the object's pixel
+    "VideoDex-Point": Recipe(visual_readout="point"),
+    "BC-NDP-Point": Recipe(method=Method.BC_NDP, visual_readout="point"),
 }
 COUNTS = {"quick": (3, 6), "demo": (10, 25), "full": (10, 25, 50, 125)}
 
@@ -191,17 +194,27 @@ def _diagnostics(ctx: Context, table: dict[str, Recipe], tasks: tuple[Task, ...]
 def differences(points: list[Point]) -> list[dict[str, Any]]:
     """VideoDex - BC-NDP (and every other row - BC-NDP) per task and demo count."""
     by = {(p.row, p.task, p.demos): p for p in points if not p.error and p.n}
+    rows = {p.row for p in points}
     out = []
     for (row, task, demos), p in by.items():
-        base = by.get((BASELINE_ROW, task, demos))
-        if row == BASELINE_ROW or base is None:
+        against = baseline_of(row, rows)
+        base = by.get((against, task, demos))
+        if row == against or base is None:
             continue
         try:
             d = paired_difference(p.outcomes, base.outcomes)
         except ConfigError:
             continue
-        out.append({"row": row, "task": task, "demos": demos, **d})
+        out.append({"row": row, "against": against, "task": task, "demos": demos, **d})
     return out
+
+
+def baseline_of(row: str, rows: set[str]) -> str:
+    """The BC-NDP row a row is compared with: its own variant where the study has it
+    (VideoDex-Point against BC-NDP-Point), BC-NDP otherwise."""
+    suffix = row.split("-", 1)[1] if "-" in row else ""
+    twin = f"{BASELINE_ROW}-{suffix}"
+    return twin if suffix and twin in rows else BASELINE_ROW
 
 
 def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], seconds: float,
@@ -257,13 +270,14 @@ def markdown(results: dict[str, Any]) -> list[str]:
     diffs = results["differences"]
     if diffs:
         lines += ["## Paired difference against BC-NDP (same episodes, every seed)", "",
-                  "| row | task | demos | difference | 95 % interval | excludes 0 |",
-                  "|---|---|---|---|---|---|"]  # fmt: skip
+                  "| row | against | task | demos | difference | 95 % interval | excludes 0 |",
+                  "|---|---|---|---|---|---|---|"]  # fmt: skip
         for d in diffs:
             lo, hi = d["ci95"]
             ex = "yes" if lo > 0 or hi < 0 else "no"
-            lines.append(f"| {d['row']} | {d['task']} | {d['demos']} | {d['diff']:+.3f} | "
-                         f"[{lo:+.3f}, {hi:+.3f}] | {ex} |")  # fmt: skip
+            against = d.get("against", BASELINE_ROW)
+            lines.append(f"| {d['row']} | {against} | {d['task']} | {d['demos']} | "
+                         f"{d['diff']:+.3f} | [{lo:+.3f}, {hi:+.3f}] | {ex} |")  # fmt: skip
         lines.append("")
     errs = [p for p in pts if p["error"]]
     if errs:

@@ -85,6 +85,8 @@ class Recipe:
     camera: PolicyCamera = DEFAULT_CAMERA
     robot_demos: int | None = None  # robot demos of the task (None: the scale's count)
     oracle: bool = False  # the true object position is an extra policy input (an upper bound)
+    # what a tiny localising visual prior gives the policy (None: the scale's `visual_readout`)
+    visual_readout: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "wrist_anchor", WristAnchor(self.wrist_anchor))
@@ -148,8 +150,11 @@ class Scale:
     # workspace frames per task it sees (train objects only)
     visual_objective: VisualObjective = VisualObjective.TIME_CONTRASTIVE
     workspace_frames: int = 150
-    # what a tiny localising encoder gives the policy (`policy.encoders.tiny.TinyReadout`)
-    visual_readout: str = "point"
+    # what a tiny localising encoder gives the policy (`policy.encoders.tiny.TinyReadout`).
+    # Chosen on train objects, two of them held out (pick, 6 demos of the other six, 96
+    # episodes, seed 0): VideoDex on the held-out two 0.54 with `features`, 0.46 with `point`
+    # (BC-NDP 0.42 / 0.38); `point` stays as the efficiency rows *-Point
+    visual_readout: str = "features"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))

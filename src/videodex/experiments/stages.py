@@ -274,11 +274,13 @@ def visual_prior(
     encoder: str,
     *,
     camera: PolicyCamera = DEFAULT_CAMERA,
+    readout: str | None = None,
     compute: Compute | None = None,
 ) -> Path:
     """The in-project visual prior of `scale.visual_objective`, pretrained on the human corpora
-    of `tasks` (and, to localise, on `camera`'s frames of their robot workspaces), on
-    `compute`'s device and precision (default: `default_compute()`)."""
+    of `tasks` (and, to localise, on `camera`'s frames of their robot workspaces, with the
+    tiny encoder's `readout`, default the scale's), on `compute`'s device and precision
+    (default: `default_compute()`)."""
     compute = compute or default_compute()
     from videodex.experiments import visual_data
     from videodex.policy import visual_pretrain
@@ -295,7 +297,7 @@ def visual_prior(
     if scale.visual_objective is VisualObjective.LOCALISE:
         key.update(objective=scale.visual_objective.value, camera=camera_pose(camera).to_dict(),
                    workspace=scale.workspace_frames, workspace_seed=WORKSPACE_SEED,
-                   readout=scale.visual_readout)  # fmt: skip
+                   readout=readout or scale.visual_readout)  # fmt: skip
         return (
             cache.run(
                 "visual-prior",
@@ -322,7 +324,8 @@ def visual_prior(
 
 
 def _localiser(out: Path, scale: Scale, tasks: tuple[Task, ...], corpora: list[Path],
-               encoder: str, camera: PolicyCamera, compute: Compute) -> dict[str, Any]:  # fmt: skip
+               encoder: str, camera: PolicyCamera, readout: str,
+               compute: Compute) -> dict[str, Any]:  # fmt: skip
     from videodex.experiments import visual_data
     from videodex.policy import visual_localise as vl
 
@@ -338,7 +341,7 @@ def _localiser(out: Path, scale: Scale, tasks: tuple[Task, ...], corpora: list[P
         np.r_[np.full(len(h_img), vl.HUMAN, np.int8), np.full(len(r_img), vl.ROBOT, np.int8)],
     )
     cfg = vl.LocaliseConfig(encoder=encoder, image_size=scale.image_size,
-                            steps=scale.visual_steps, readout=scale.visual_readout,
+                            steps=scale.visual_steps, readout=readout,
                             device=compute.device, bf16=compute.bf16)  # fmt: skip
     return _plain(vl.pretrain_localiser(frames, out / "visual", cfg))
 
