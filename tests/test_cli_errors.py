@@ -120,6 +120,7 @@ BAD = [
         2,
         ["{missing}", "no such"],
     ),
+    ("localise-missing", "localise-visual {missing} --out {out}/lv", 2, ["{missing}", "no such"]),
     (
         "teleop-missing",
         "teleop --source {missing} --backend dry-run --out {out}/tele",
@@ -250,6 +251,7 @@ BAD = [
     ("teleop-backend", "teleop --source {file} --backend ur5", 2, ["--backend 'ur5'"]),
     ("visual-encoder", "pretrain-visual --synthetic 2 --encoder r2d2", 2, ["--encoder 'r2d2'"]),
     ("repair-source", "data repair {empty} --source alien", 2, ["--source 'alien'"]),
+    ("localise-readout", "localise-visual {file} --readout where", 2, ["--readout 'where'"]),
     # negative counts
     ("toy-n", "data toy {out}/t --n -5", 2, ["--n", "greater than or equal to 1"]),
     ("collect-n", "sim collect --task pick --out {out}/c --n -1", 2, ["--n", "greater"]),

@@ -73,3 +73,23 @@ def test_workspace_pixels_land_on_the_object():
             [(xs.mean() + 0.5) / IMAGE_SIZE * 2 - 1, (ys.mean() + 0.5) / IMAGE_SIZE * 2 - 1]
         )
         assert np.abs(centre - uv[k]).max() < 0.08, (k, centre, uv[k])
+
+
+@pytest.mark.slow
+def test_the_localise_visual_command_smoke(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from videodex.cli import app
+    from videodex.policy.encoders import build_encoder
+
+    corpus = render_corpus("pick", 2, 0, tmp_path / "corpus", SHORT, progress=False)
+    out = tmp_path / "lv"
+    res = CliRunner().invoke(app, ["localise-visual", str(corpus.videos), "--out", str(out),
+                                   "--readout", "point", "--smoke"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    text = res.output[res.output.index('{"encoder"') :]  # after the progress bars
+    summary = json.loads(text.splitlines()[0])
+    assert set(summary["error"]) == {"human", "robot"}
+    assert build_encoder("tiny", out / "encoder.pt", weights_format="videodex").out_dim == 2

@@ -50,6 +50,7 @@ app.command()(experiment.demo)
 app.command("retarget-hand")(hand.retarget_hand)
 app.command("synth")(synth.synth)
 app.command("pretrain-visual")(visual.pretrain_visual)
+app.command("localise-visual")(visual.localise_visual)
 app.command("deploy")(deploy.deploy)
 app.command("teleop")(teleop.teleop)
 

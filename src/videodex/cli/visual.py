@@ -125,3 +125,52 @@ def pretrain_visual(
             }
         )
     )
+
+
+Readout = common.choice("videodex.policy.encoders.tiny", "TinyReadout")
+Camera = common.choice("videodex.robots.cameras", "PolicyCamera")
+TaskName = common.choice("videodex.data.trajectory", "Task")
+
+
+def localise_visual(
+    videos: Annotated[list[Path], typer.Argument(help="human clips with object annotations")],
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("runs/localise"),
+    task: Annotated[
+        list[TaskName], typer.Option(help="robot workspaces to render (train objects)")
+    ] = ["pick"],  # noqa: B006 (typer reads the default)
+    camera: Annotated[Camera, typer.Option(help="the policy camera of the robot frames")] = "head",
+    workspace_frames: Annotated[int, typer.Option(min=4, help="robot frames per task")] = 150,
+    per_clip: Annotated[int, typer.Option(min=1, help="human frames per clip")] = 8,
+    encoder: Annotated[Encoder, typer.Option(help="visual backbone to train")] = "tiny",
+    readout: Annotated[Readout, typer.Option(help="what a tiny encoder gives the policy")] = (
+        "features"
+    ),
+    image_size: Annotated[int, typer.Option(min=8, help="encoder input size, px")] = 64,
+    steps: Annotated[int, typer.Option(min=1, help="optimiser steps")] = 1500,
+    seed: Annotated[int, typer.Option(help="initialisation, sampling and augmentation")] = 0,
+    device: Annotated[Device, typer.Option(help="where the network runs")] = Device.AUTO,
+    smoke: Annotated[bool, typer.Option(help="20 steps, 8 robot frames: the real path, fast")] = (
+        False
+    ),
+) -> None:
+    """The localising visual prior: an encoder that points at the object a hand will take, in
+    human frames (each clip's object annotation) and in robot-camera frames of the workspace."""
+    from videodex.experiments.stages import WORKSPACE_SEED
+    from videodex.experiments.visual_data import VisualDataError, find_videos, localise_frames
+    from videodex.policy import visual_localise as vl
+    from videodex.video.errors import VideoError
+
+    if smoke:
+        steps, workspace_frames = min(steps, 20), min(workspace_frames, 8)
+    common.out_folder(out)
+    try:
+        cfg = vl.LocaliseConfig(encoder=str(encoder), image_size=image_size, steps=steps,
+                                readout=str(readout), seed=seed, device=device)  # fmt: skip
+        frames = localise_frames(find_videos(videos), [str(t) for t in task], str(camera),
+                                 per_task=workspace_frames, seed=WORKSPACE_SEED,
+                                 per_clip=per_clip, progress=True)  # fmt: skip
+        res = vl.pretrain_localiser(frames, out, cfg)
+    except (vl.LocaliseError, VisualDataError, VideoError, ValueError) as e:
+        _fail(str(e))
+    print(json.dumps({"encoder": str(out / "encoder.pt"), "error": res.error,
+                      "mean_error": res.mean_error, "seconds": round(res.seconds, 1)}))  # fmt: skip

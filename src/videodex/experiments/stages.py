@@ -298,17 +298,13 @@ def visual_prior(
         key.update(objective=scale.visual_objective.value, camera=camera_pose(camera).to_dict(),
                    workspace=scale.workspace_frames, workspace_seed=WORKSPACE_SEED,
                    readout=readout or scale.visual_readout)  # fmt: skip
-        return (
-            cache.run(
-                "visual-prior",
-                key,
-                lambda out: _localiser(
-                    out, scale, tasks, corpora, encoder, PolicyCamera(camera), compute
-                ),
-            )
-            / "visual"
-            / "encoder.pt"
-        )
+        use = readout or scale.visual_readout
+
+        def localiser(out: Path) -> dict[str, Any]:
+            return _localiser(out, scale, tasks, corpora, encoder, PolicyCamera(camera), use,
+                              compute)  # fmt: skip
+
+        return cache.run("visual-prior", key, localiser) / "visual" / "encoder.pt"
 
     def make(out: Path) -> dict[str, Any]:
         specs = visual_data.find_videos([corpus_paths(c)[0] for c in corpora])
@@ -330,16 +326,9 @@ def _localiser(out: Path, scale: Scale, tasks: tuple[Task, ...], corpora: list[P
     from videodex.policy import visual_localise as vl
 
     specs = visual_data.find_videos([corpus_paths(c)[0] for c in corpora])
-    h_img, h_uv = visual_data.object_frames(specs, progress=True)
-    r_img, r_uv = visual_data.workspace_frames(
-        [t.value for t in tasks], camera.value, per_task=scale.workspace_frames,
-        seed=WORKSPACE_SEED, progress=True,
-    )  # fmt: skip
-    frames = vl.LocaliseFrames(
-        np.concatenate([h_img, r_img]),
-        np.concatenate([h_uv, r_uv]),
-        np.r_[np.full(len(h_img), vl.HUMAN, np.int8), np.full(len(r_img), vl.ROBOT, np.int8)],
-    )
+    frames = visual_data.localise_frames(specs, [t.value for t in tasks], camera.value,
+                                         per_task=scale.workspace_frames, seed=WORKSPACE_SEED,
+                                         progress=True)  # fmt: skip
     cfg = vl.LocaliseConfig(encoder=encoder, image_size=scale.image_size,
                             steps=scale.visual_steps, readout=readout,
                             device=compute.device, bf16=compute.bf16)  # fmt: skip

@@ -44,8 +44,10 @@ STAGE_CODE: dict[str, tuple[str, ...]] = {
     "robot-constrained": ("videodex.experiments.stages:constrained",),
     "visual-prior": (
         "videodex.policy.visual_pretrain",
+        "videodex.policy.visual_localise",
         "videodex.experiments.visual_data",
         "videodex.experiments.stages:visual_prior",
+        "videodex.experiments.stages:_localiser",
     ),
     "policy": ("videodex.policy.train", "videodex.experiments.cells:train_policy"),
     "cql": ("videodex.policy.cql", "videodex.experiments.cells:_train_cql"),

@@ -285,3 +285,20 @@ def workspace_frames(
     if not images:
         raise VisualDataError(f"no workspace frame of {list(tasks)} shows its object")
     return np.stack(images), np.stack(targets)
+
+
+def localise_frames(
+    specs: Sequence[ClipSpec], tasks: Sequence[str], camera: str, *, per_task: int, seed: int,
+    per_clip: int = 8, progress: bool = False,
+):  # fmt: skip
+    """The localising prior's training set (`policy.visual_localise.LocaliseFrames`): the human
+    `object_frames` of `specs` and the robot `workspace_frames` of `tasks` from `camera`."""
+    from videodex.policy import visual_localise as vl
+
+    h_img, h_uv = object_frames(specs, per_clip=per_clip, progress=progress)
+    r_img, r_uv = workspace_frames(tasks, camera, per_task=per_task, seed=seed, progress=progress)
+    return vl.LocaliseFrames(
+        np.concatenate([h_img, r_img]),
+        np.concatenate([h_uv, r_uv]),
+        np.r_[np.full(len(h_img), vl.HUMAN, np.int8), np.full(len(r_img), vl.ROBOT, np.int8)],
+    )
