@@ -72,7 +72,8 @@ def test_the_random_crop_moves_the_target_with_the_object():
 @pytest.mark.slow
 def test_it_learns_to_point_at_the_object_in_both_worlds(tmp_path):
     res = vl.pretrain_localiser(
-        two_worlds(), tmp_path, vl.LocaliseConfig(image_size=32, steps=400, val_fraction=0.2),
+        two_worlds(), tmp_path,
+        vl.LocaliseConfig(image_size=32, steps=400, val_fraction=0.2, readout="point"),
         progress=False,
     )  # fmt: skip
     for world in ("human", "robot"):

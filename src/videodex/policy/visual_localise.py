@@ -21,9 +21,9 @@ object, never a demonstration: no action is seen).
 Objective: smooth-L1 (beta 0.1) between a two-layer head on the encoder's features and the
 target, each batch half human and half robot frames. Augmentation, per frame: a random
 crop-and-shift (the target moves with it), colour gain / offset, grayscale. A tiny encoder
-keeps its head (`TinyReadout`): the policy then sees the object's pixel (`point`, the default)
-or the pixel beside the features (`both`); any other encoder's head is not saved and the policy
-sees its features.
+keeps its head (`TinyReadout`) unless its readout is `features` (the default): the policy then
+sees the object's pixel (`point`) or the pixel beside the features (`both`); any other
+encoder's head is not saved and the policy sees its features.
 
 Outputs in `out/`: `encoder.pt` ("videodex" weights), `config.json`, `metrics.csv`,
 `result.json` (held-out pixel error per domain against always answering the mean), `report.md`.
@@ -96,8 +96,9 @@ class LocaliseConfig:
     """encoder: an `EncoderName` value; image_size: px (square, what the policy sees); steps and
     batch_size (half human, half robot); val_fraction: frames of each domain held out for the
     report; scale_min: the smallest random crop (a fraction of the side); readout: what a tiny
-    encoder saved here gives the policy (`TinyReadout`: the point by default, so the policy
-    sees a place that means the same in both worlds; other encoders give their features)."""
+    encoder saved here gives the policy (`TinyReadout`; `point`: a place that means the same in
+    both worlds; the features by default, the demo scale's choice on train objects; other
+    encoders always give their features)."""
 
     encoder: str = "tiny"
     image_size: int = 64
@@ -106,7 +107,7 @@ class LocaliseConfig:
     lr: float = 1e-3
     val_fraction: float = 0.1
     scale_min: float = 0.8
-    readout: TinyReadout = TinyReadout.POINT
+    readout: TinyReadout = TinyReadout.FEATURES
     seed: int = 0
     device: Device = Device.AUTO
     bf16: bool = False
