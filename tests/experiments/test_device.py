@@ -165,7 +165,10 @@ def _asked_keys(monkeypatch, tmp_path, compute: Compute | None) -> list[tuple[st
 # computed at 9800d89, the commit before them): a CPU fp32 run must ask for the same keys, so that
 # existing caches stay valid. A change here invalidates every user's cache: change the keys
 # only on purpose, and then this digest (the failure message prints the new one).
-CPU_FP32_KEYS = "d64d7a14c0341fac"
+# Changed on purpose in session 9: human datasets stored in clip order (HUMAN_DATASET_VERSION 3),
+# a policy's key naming its visual prior's stage (two priors shared one key), the localiser in
+# the visual prior's code version.
+CPU_FP32_KEYS = "936d3c8b5daa2fea"
 
 
 def test_stage_keys_of_a_cpu_fp32_run_are_unchanged(monkeypatch, tmp_path):
