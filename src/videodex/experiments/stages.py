@@ -295,10 +295,10 @@ def visual_prior(
         **compute_key(compute),
     }
     if scale.visual_objective is VisualObjective.LOCALISE:
+        use = readout or scale.visual_readout
         key.update(objective=scale.visual_objective.value, camera=camera_pose(camera).to_dict(),
                    workspace=scale.workspace_frames, workspace_seed=WORKSPACE_SEED,
-                   readout=readout or scale.visual_readout)  # fmt: skip
-        use = readout or scale.visual_readout
+                   readout=use)  # fmt: skip
 
         def localiser(out: Path) -> dict[str, Any]:
             return _localiser(out, scale, tasks, corpora, encoder, PolicyCamera(camera), use,

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from videodex.errors import VideodexError
+from videodex.geometry.intrinsics import Intrinsics
 from videodex.policy.visual_pretrain import FrameClips
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".webm")
@@ -205,7 +206,7 @@ def object_frames(
             meta = json.loads(str(gt["meta"]))
             T_cam, T_obj = gt["T_world_cam"], gt["T_world_object"]
             frame_index = gt["frame_index"]
-        K = meta["intrinsics"]
+        K = Intrinsics(**meta["intrinsics"])
         grasp = int(meta["phases"]["grasp"] * meta["fps"])
         first = int(meta["first_action"])
         want = set(np.linspace(first, max(first, grasp - 2), per_clip).round().astype(int).tolist())
@@ -217,12 +218,7 @@ def object_frames(
             p = np.linalg.solve(T_cam[i], T_obj[i][:, 3])
             if p[2] <= 1e-3:
                 continue
-            u = K["fx"] * p[0] / p[2] + K["cx"]
-            v = K["fy"] * p[1] / p[2] + K["cy"]
-            h, w = frame.shape[:2]
-            side = min(h, w)
-            x0, y0 = (w - side) / 2, (h - side) / 2
-            uv = np.array([(u - x0) / side * 2 - 1, (v - y0) / side * 2 - 1], np.float32)
+            uv = _in_square(K.project(p[:3]), frame.shape[1], frame.shape[0])
             if np.abs(uv).max() > 1:
                 continue
             images.append(first_image(frame, (size, size)))
@@ -257,6 +253,7 @@ def workspace_frames(
     pose = camera_pose(camera)
     T_cam_base = np.linalg.inv(pose.T_base_cam())
     f = (IMAGE_SIZE / 2) / np.tan(np.radians(pose.fovy) / 2)
+    K = Intrinsics(f, f, IMAGE_SIZE / 2, IMAGE_SIZE / 2, IMAGE_SIZE, IMAGE_SIZE)
     images, targets = [], []
     envs: dict[tuple[str, str], SimEnv] = {}
     try:
@@ -274,8 +271,10 @@ def workspace_frames(
                 env.reset(ep)
                 img = env.first_image(IMAGE_SIZE, camera)
                 p = T_cam_base @ np.r_[env.data.body("object").xpos, 1.0]
-                uv = np.array([f * p[0] / p[2], f * p[1] / p[2]], np.float32) / (IMAGE_SIZE / 2)
-                if p[2] <= 1e-3 or np.abs(uv).max() > 1:
+                if p[2] <= 1e-3:
+                    continue
+                uv = _in_square(K.project(p[:3]), IMAGE_SIZE, IMAGE_SIZE)
+                if np.abs(uv).max() > 1:
                     continue
                 images.append(img)
                 targets.append(uv)
@@ -285,6 +284,14 @@ def workspace_frames(
     if not images:
         raise VisualDataError(f"no workspace frame of {list(tasks)} shows its object")
     return np.stack(images), np.stack(targets)
+
+
+def _in_square(pixel: np.ndarray, width: int, height: int) -> np.ndarray:
+    """A pixel (2,) of a width x height image -> (2,) float32 normalised to [-1, 1] over the
+    image's centre square (the crop `first_image` keeps): u right, v down."""
+    side = min(width, height)
+    x0, y0 = (width - side) / 2, (height - side) / 2
+    return np.array([(pixel[0] - x0) / side * 2 - 1, (pixel[1] - y0) / side * 2 - 1], np.float32)
 
 
 def localise_frames(

@@ -49,7 +49,7 @@ from videodex.policy.augment import to_float
 from videodex.policy.config import to_dict
 from videodex.policy.device import Device
 from videodex.policy.encoders import Encoder, EncoderName, build_encoder, save_encoder
-from videodex.policy.encoders.tiny import TinyReadout
+from videodex.policy.encoders.tiny import TinyReadout, point_head
 
 __all__ = [
     "LocaliseConfig",
@@ -140,10 +140,6 @@ class LocaliseResult:
     seconds: float
 
 
-def _head(dim: int) -> nn.Module:
-    return nn.Sequential(nn.Linear(dim, 128), nn.ReLU(), nn.Linear(128, 2))
-
-
 def _augment(x: torch.Tensor, y: torch.Tensor, cfg: LocaliseConfig, g: torch.Generator):
     """x (B, 3, S, S) float in [0, 1], y (B, 2) -> a random crop-and-shift of each frame (its
     target moved with it), colour gain / offset and grayscale."""
@@ -174,7 +170,7 @@ class Pointer(nn.Module):
         super().__init__()
         self.encoder = encoder
         own = getattr(encoder, "readout", TinyReadout.FEATURES) is not TinyReadout.FEATURES
-        self.head = None if own else _head(encoder.out_dim)
+        self.head = None if own else point_head(encoder.out_dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self.encoder(x)

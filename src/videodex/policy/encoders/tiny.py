@@ -34,6 +34,11 @@ class TinyReadout(enum.StrEnum):
 POINT_HIDDEN = 128  # width of the point head
 
 
+def point_head(dim: int) -> nn.Module:
+    """(B, dim) features -> (B, 2) the object's pixel: Linear-ReLU-Linear."""
+    return nn.Sequential(nn.Linear(dim, POINT_HIDDEN), nn.ReLU(), nn.Linear(POINT_HIDDEN, 2))
+
+
 class TinyEncoder(Encoder):
     """(B, 3, H, W) -> (B, 12 * width), or the object's pixel (B, 2), or both."""
 
@@ -53,7 +58,6 @@ class TinyEncoder(Encoder):
                    TinyReadout.BOTH: n_feat + 2}[readout]  # fmt: skip
         super().__init__(EncoderName.TINY, out_dim=out_dim, arch=arch)
         self.readout = readout
-        self.n_features = n_feat
         widths = (width, 2 * width, 4 * width, 4 * width)
         layers: list[nn.Module] = []
         c_in = 3
@@ -62,9 +66,7 @@ class TinyEncoder(Encoder):
             c_in = c
         self.features = nn.Sequential(*layers)
         if readout is not TinyReadout.FEATURES:
-            self.point = nn.Sequential(
-                nn.Linear(n_feat, POINT_HIDDEN), nn.ReLU(), nn.Linear(POINT_HIDDEN, 2)
-            )
+            self.point = point_head(n_feat)
 
     def forward_features(self, x: Tensor) -> Tensor:
         """(B, 3, H, W) normalised -> (B, out_dim)."""
