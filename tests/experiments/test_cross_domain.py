@@ -128,3 +128,82 @@ def test_cross_domain_probe_on_datasets(tmp_path, mirror):
                                                    False, 4).root, "tiny", None, 32)  # fmt: skip
     assert few == {"human": 60, "robot": 1}
     assert "too few" in dg.cross_reading({"pick": few})[0]
+
+
+def _reach_to(goal: np.ndarray, *, source: Source, provenance: dict) -> Trajectory:
+    """A reach from home down to `goal` (3,) m, held there (the grasp point is `goal`)."""
+    s = np.clip(np.arange(200) / 120.0, 0, 1)[:, None]
+    wrist = np.zeros((200, 6))
+    wrist[:, :3] = np.array([0.3, -0.2, 0.36]) * (1 - s) + goal * s
+    return Trajectory(wrist=wrist, hand=np.zeros((200, 16)), image=np.zeros((8, 8, 3), np.uint8),
+                      task=Task.PICK, embodiment=Embodiment.LEAP, source=source,
+                      provenance=provenance)  # fmt: skip
+
+
+def _annotated_clip(folder, i: int, obj_cam: np.ndarray) -> str:
+    """A (fake) video path whose annotation puts the object at `obj_cam` (3,) m in its camera."""
+    import json
+
+    from videodex.geometry.intrinsics import gopro_default
+
+    K = gopro_default(256, 144)
+    T_obj = np.eye(4)
+    T_obj[:3, 3] = obj_cam
+    meta = {"intrinsics": {"fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy, "width": 256,
+                           "height": 144}}  # fmt: skip
+    video = folder / f"P01_{i:04d}.MP4"
+    np.savez(folder / f"P01_{i:04d}.gt.npz", meta=json.dumps(meta), times=np.array([0.0, 1.0]),
+             T_world_cam=np.stack([np.eye(4)] * 2), T_world_object=np.stack([T_obj] * 2))  # fmt: skip
+    return str(video)
+
+
+@pytest.mark.parametrize("follows", [True, False])
+def test_target_probe_asks_whether_human_grasps_follow_the_objects_pixel(tmp_path, follows):
+    """With perfect perception: human grasp points that follow the object's pixel (as the
+    robot's do) score near 0 within the human clips and transfer; ones that ignore it score
+    their own spread."""
+    from videodex.experiments.visual_data import camera_pixels
+    from videodex.geometry.intrinsics import gopro_default
+    from videodex.robots.cameras import TABLE_TOP_Z
+
+    rng = np.random.default_rng(0)
+    tmp_path.joinpath("h").mkdir()
+    with TrajectoryStore(tmp_path / "human", create=True) as human:
+        for i in range(40):
+            uv = rng.uniform(-0.6, 0.6, 2)
+            obj = np.r_[uv * 72 / gopro_default(256, 144).fx, 1.0]  # seen at uv, 1 m ahead
+            goal = np.array([0.5 - 0.2 * uv[1], -0.2 * uv[0], 0.2])  # the robot's own mapping
+            if not follows:
+                goal = np.array([rng.uniform(0.4, 0.6), rng.uniform(-0.12, 0.12), 0.2])
+            video = _annotated_clip(tmp_path / "h", i, obj)
+            human.append(_reach_to(goal, source=Source.HUMAN,
+                                   provenance={"clip": {"video": video, "start": 0.0}}))  # fmt: skip
+    with TrajectoryStore(tmp_path / "robot", create=True) as robot:
+        xy = np.c_[rng.uniform(0.45, 0.65, 30), rng.uniform(-0.12, 0.12, 30)]
+        uv = camera_pixels(np.c_[xy, np.full(30, TABLE_TOP_Z)], "head")
+        for p, q in zip(xy, uv, strict=True):
+            goal = np.array([0.5 - 0.2 * q[1], -0.2 * q[0], 0.2])
+            robot.append(_reach_to(goal, source=Source.ROBOT,
+                                   provenance={"sim": {"state": {"object_xy": list(p)}}}))  # fmt: skip
+    t = dg.target_probe(tmp_path / "human", tmp_path / "robot", "head")
+    assert t["human"] == 40 and t["robot"] == 30
+    if follows:
+        assert t["human_cv"] < 0.1 * t["human_spread"]
+        assert t["transfer"] < 0.1 * t["robot_mean"]
+    else:
+        assert t["human_cv"] > 0.8 * t["human_spread"]
+    text = "\n".join(dg.target_markdown({"pick": t}, "head"))
+    assert "| pick | 40 / 30 |" in text and "explains" in text
+
+
+def test_target_probe_leaves_out_clips_without_an_annotation(tmp_path):
+    with TrajectoryStore(tmp_path / "human", create=True) as human:
+        for _ in range(3):
+            human.append(_reach_to(np.array([0.5, 0.0, 0.2]), source=Source.HUMAN,
+                                   provenance={"clip": {"video": str(tmp_path / "x.MP4")}}))  # fmt: skip
+    with TrajectoryStore(tmp_path / "robot", create=True) as robot:
+        robot.append(_reach_to(np.array([0.5, 0.0, 0.2]), source=Source.ROBOT,
+                               provenance={"sim": {"state": {"object_xy": [0.5, 0.0]}}}))  # fmt: skip
+    t = dg.target_probe(tmp_path / "human", tmp_path / "robot", "head")
+    assert t == {"human": 0, "robot": 1}
+    assert "too few annotated" in "\n".join(dg.target_markdown({"pick": t}, "head"))

@@ -93,3 +93,5 @@ def test_a_variant_row_is_paired_with_its_own_baseline():
     assert baseline_of("VideoDex-PaperFit", rows) == "BC-NDP"  # no BC-NDP-PaperFit
     assert baseline_of("BC-NDP-Point", rows) == "BC-NDP"
     assert baseline_of("VideoDex", rows) == "BC-NDP"
+    assert baseline_of("VideoDex-Table-Point", rows) == "BC-NDP-Point"  # BC-NDP has no anchor
+    assert baseline_of("VideoDex-Table", rows) == "BC-NDP"

@@ -133,7 +133,9 @@ def retarget(
         Anchor,
         typer.Option(
             help="camera (the clip's first camera on the robot camera) | camera-pixel | "
-            "paper-fit (the paper's centre-and-fit; needed with --metric-scale fixed)"
+            "table (through the two tables: a pixel of the first image lands where the robot "
+            "camera sees it; needs --gravity surface) | paper-fit (the paper's centre-and-fit; "
+            "needed with --metric-scale fixed)"
         ),
     ] = "camera",
     robot_camera: Annotated[

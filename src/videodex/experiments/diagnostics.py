@@ -25,11 +25,18 @@ Three questions decide whether pretraining on retargeted human clips can help an
    pre-shapes on the way), and every task touches or closes at the bottom of its reach (push:
    where the push starts, open: at the handle); the first step, not the lowest, so that a
    press or a slide after the arrival does not move it.
+4. Do the trajectories themselves say where to go? `target_probe` asks question 3 with perfect
+   perception: the object's pixel in the first image (annotated on a human clip, the sim
+   object's on a robot demo) in place of the features. If the retargeted human grasp points
+   barely follow the object's pixel (a within-human error near their spread), the human data
+   cannot teach any image -> reach mapping, whatever the encoder: the anchor that maps the
+   clip into the robot frame, or the people's own variety, has erased it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -42,6 +49,7 @@ PROBE_FOLDS = 5
 PROBE_RIDGE = 1.0  # ridge strength per sample on standardised features
 GRASP_SMOOTH = 9  # steps of the moving average of the wrist height (grasp_points)
 GRASP_TOL_M = 0.005  # m above the lowest smoothed height that counts as the bottom
+TARGET_RIDGE = 1e-3  # the target probe's ridge: 2 standardised pixel coordinates, no overfit
 
 
 def trajectory_stats(dataset: str | Path) -> dict[str, float]:
@@ -283,16 +291,90 @@ def cross_domain_probe(
     return out
 
 
+def target_probe(human_dataset: str | Path, robot_dataset: str | Path, camera: str) -> dict:
+    """Do the trajectories say where to go, given where the object is seen? (module doc, 4).
+
+    The same `cross_domain_errors` as `cross_domain_probe`, with the object's pixel in the first
+    image in place of learned features: the annotated pixel (`visual_data.
+    annotated_object_pixel`) for a human clip, the sim object's table position seen by
+    `camera` for a robot demo. So perception is perfect, and what is left is whether the
+    retargeted human grasp points follow the object's pixel, and whether they follow it as the
+    robot's do. Errors in cm; `human`, `robot`: rows used (clips without an annotation are left
+    out); `human_spread`: the human grasp points' mean distance to their mean."""
+    from videodex.experiments.stages import sim_states
+    from videodex.experiments.visual_data import annotated_object_pixel, camera_pixels
+    from videodex.robots.cameras import TABLE_TOP_Z
+
+    human, robot = TrajectoryStore(human_dataset), TrajectoryStore(robot_dataset)
+    h_uv = []
+    for prov in human.column("provenance"):
+        clip = json.loads(prov).get("clip", {}) if isinstance(prov, str) else prov.get("clip", {})
+        uv = None
+        if clip.get("video") is not None:
+            uv = annotated_object_pixel(clip["video"], float(clip.get("start") or 0.0))
+        h_uv.append(np.full(2, np.nan) if uv is None else uv)
+    h_uv = np.asarray(h_uv, np.float64).reshape(-1, 2)
+    xy = [s.get("object_xy") if s else None for s in sim_states(robot_dataset)]
+    r_keep = np.array([v is not None for v in xy], bool)
+    h_keep = np.all(np.isfinite(h_uv), axis=1)
+    out: dict[str, Any] = {"human": int(h_keep.sum()), "robot": int(r_keep.sum())}
+    if h_keep.sum() < 2 * PROBE_FOLDS or r_keep.sum() < 2:
+        return out
+    r_xy = np.asarray([v for v in xy if v is not None], np.float64)
+    r_uv = camera_pixels(np.c_[r_xy, np.full(len(r_xy), TABLE_TOP_Z)], camera)
+    h_goal = grasp_points(human.arrays("wrist"), hand=human.arrays("hand"))[h_keep] * 100
+    r_goal = grasp_points(robot.arrays("wrist"), hand=robot.arrays("hand"))[r_keep] * 100
+    out.update(cross_domain_errors(h_uv[h_keep], h_goal, r_uv, r_goal, ridge=TARGET_RIDGE))
+    out["human_spread"] = float(np.linalg.norm(h_goal - h_goal.mean(axis=0), axis=1).mean())
+    return out
+
+
+def target_markdown(target: dict[str, dict[str, Any]], camera: str) -> list[str]:
+    """The target probe's table and reading (task -> `target_probe` result)."""
+    lines = [
+        "Do the trajectories say where to go? The same probe with perfect perception: from the "
+        "object's pixel in the first image (annotated for a human clip; the sim object seen by "
+        f"the `{camera}` camera for a robot demo) to the grasp point, mean error in cm. A "
+        "within-human error near the human spread means the retargeted human paths do not follow "
+        "the object, and no prior trained on them can learn where to go from an image:",
+        "",
+        "| task | clips / demos | human spread | within human | human fit on robot "
+        "| offset removed | always the robot mean | within robot |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    cols = ("human_spread", "human_cv", "transfer", "transfer_centred", "robot_mean", "robot_cv")
+    for task, t in sorted(target.items()):
+        cells = [f"{t[k]:.1f}" if k in t else "-" for k in cols]
+        lines.append(f"| {task} | {t['human']} / {t['robot']} | " + " | ".join(cells) + " |")
+    out = []
+    for task, t in sorted(target.items()):
+        if "human_cv" not in t:
+            out.append(f"- {task}: too few annotated human clips ({t['human']}) for the probe.")
+            continue
+        told = 1 - t["human_cv"] / max(t["human_spread"], 1e-9)
+        out.append(
+            f"- {task}: the object's pixel explains {100 * told:.0f} % of the human grasp points' "
+            f"spread ({t['human_cv']:.1f} of {t['human_spread']:.1f} cm); fitted on the human "
+            f"clips it places the robot's {t['transfer_centred']:.1f} cm off once the mean offset "
+            f"is removed (within robot {t.get('robot_cv', float('nan')):.1f}, the robot mean "
+            f"{t['robot_mean']:.1f} cm)."
+        )
+    return [*lines, "", *out, ""]
+
+
 def markdown(
     human: dict[str, dict[str, float]],
     robot: dict[str, dict[str, float]],
     probes: dict[str, dict[str, float]],
     encoder: str,
     cross: dict[str, dict[str, Any]] | None = None,
+    target: dict[str, dict[str, Any]] | None = None,
+    camera: str = "head",
 ) -> list[str]:
     """The Diagnostics section: trajectory statistics of each task's human and robot data, the
     localisation probe of each task's robot demos and (with `cross`, task -> the result of
-    `cross_domain_probe`) the cross-domain probe."""
+    `cross_domain_probe`) the cross-domain probe, and (with `target`, task -> `target_probe`)
+    the target probe seen from `camera`."""
     lines = ["## Diagnostics: why the action prior helps or not", ""]
     lines += [
         "Wrist paths of the retargeted human clips (the action prior) beside the robot demos "
@@ -326,6 +408,8 @@ def markdown(
     lines += ["", *reading(probes), *shape_reading(human, robot), ""]
     if cross:
         lines += cross_markdown(cross, encoder)
+    if target:
+        lines += target_markdown(target, camera)
     return lines
 
 
@@ -443,7 +527,7 @@ def diagnose(ctx: Any, recipe: Any, tasks: tuple[Any, ...]) -> list[str]:
     from videodex.experiments.cells import encoder_weights
 
     recipe = ctx.scale.resolve(recipe)
-    human, robot, probes, cross = {}, {}, {}, {}
+    human, robot, probes, cross, target = {}, {}, {}, {}, {}
     weights, fmt = encoder_weights(ctx, recipe)
     size = ctx.scale.image_size
     for task in tasks:
@@ -452,4 +536,5 @@ def diagnose(ctx: Any, recipe: Any, tasks: tuple[Any, ...]) -> list[str]:
         human[task.value], robot[task.value] = trajectory_stats(h), trajectory_stats(r)
         probes[task.value] = localization_probe(r, recipe.encoder, weights, size, fmt)
         cross[task.value] = cross_domain_probe(h, r, recipe.encoder, weights, size, fmt)
-    return markdown(human, robot, probes, recipe.encoder, cross)
+        target[task.value] = target_probe(h, r, recipe.camera.value)
+    return markdown(human, robot, probes, recipe.encoder, cross, target, recipe.camera.value)

@@ -59,6 +59,10 @@ EXTRA_ROWS: dict[str, Recipe] = {
     # the localising prior's point readout: the policy sees only the object's pixel
     "VideoDex-Point": Recipe(visual_readout="point"),
     "BC-NDP-Point": Recipe(method=Method.BC_NDP, visual_readout="point"),
+    # human wrists through the two tables (`WristAnchor.TABLE`): the image -> reach mapping of
+    # the human data is the robot camera's
+    "VideoDex-Table": Recipe(wrist_anchor=WristAnchor.TABLE),
+    "VideoDex-Table-Point": Recipe(wrist_anchor=WristAnchor.TABLE, visual_readout="point"),
 }
 COUNTS = {"quick": (3, 6), "demo": (10, 25), "full": (10, 25, 50, 125)}
 
@@ -211,10 +215,14 @@ def differences(points: list[Point]) -> list[dict[str, Any]]:
 
 def baseline_of(row: str, rows: set[str]) -> str:
     """The BC-NDP row a row is compared with: its own variant where the study has it
-    (VideoDex-Point against BC-NDP-Point), BC-NDP otherwise."""
-    suffix = row.split("-", 1)[1] if "-" in row else ""
-    twin = f"{BASELINE_ROW}-{suffix}"
-    return twin if suffix and twin in rows else BASELINE_ROW
+    (VideoDex-Point against BC-NDP-Point, VideoDex-Table-Point too: BC-NDP has no anchor),
+    BC-NDP otherwise."""
+    parts = row.split("-")[1:]
+    for k in range(len(parts)):
+        twin = "-".join([BASELINE_ROW, *parts[k:]])
+        if twin in rows and twin != row:
+            return twin
+    return BASELINE_ROW
 
 
 def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], seconds: float,

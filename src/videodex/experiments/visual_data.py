@@ -286,6 +286,39 @@ def workspace_frames(
     return np.stack(images), np.stack(targets)
 
 
+def annotated_object_pixel(video: str | Path, t: float) -> np.ndarray | None:
+    """The active object's pixel (2,) in [-1, 1] over the centre square (as `object_frames`)
+    in the frame of `video` nearest to `t` s, from its annotation (`<clip>.gt.npz`), or None
+    (no annotation, or the object behind the camera)."""
+    video = Path(video)
+    gt_path = video.with_name(video.stem + ".gt.npz")
+    if not gt_path.exists():
+        return None
+    with np.load(gt_path) as gt:
+        meta = json.loads(str(gt["meta"]))
+        i = int(np.argmin(np.abs(gt["times"] - t)))
+        p = np.linalg.solve(gt["T_world_cam"][i], gt["T_world_object"][i][:, 3])
+    if p[2] <= 1e-3:
+        return None
+    K = Intrinsics(**meta["intrinsics"])
+    return _in_square(K.project(p[:3]), K.width, K.height)
+
+
+def camera_pixels(points: np.ndarray, camera: str) -> np.ndarray:
+    """Points (N, 3) m in the robot base frame -> (N, 2) their pixels in [-1, 1] in the square
+    image of robot camera `camera` (NaN behind it)."""
+    from videodex.robots.cameras import camera_pose
+
+    pose = camera_pose(camera)
+    pc = (
+        np.c_[np.asarray(points, np.float64), np.ones(len(points))]
+        @ np.linalg.inv(pose.T_base_cam()).T
+    )
+    t = np.tan(np.radians(pose.fovy) / 2)
+    z = np.where(pc[:, 2] > 1e-3, pc[:, 2], np.nan)
+    return np.c_[pc[:, 0] / z / t, pc[:, 1] / z / t]
+
+
 def _in_square(pixel: np.ndarray, width: int, height: int) -> np.ndarray:
     """A pixel (2,) of a width x height image -> (2,) float32 normalised to [-1, 1] over the
     image's centre square (the crop `first_image` keeps): u right, v down."""

@@ -13,6 +13,14 @@ Two ways to put a clip's world W into the robot base frame (`WristAnchor`):
 - camera-pixel: the first camera is put exactly on the robot camera (rotation included), so a
   pixel of the clip's first frame maps to the same pixel of the robot camera; gravity is not
   used, and any difference in the two cameras' pitch tilts the path.
+- table: W as for camera, then every wrist position is moved through the table: its foot on
+  the clip's work surface (straight down, the surface measured below the first camera) is seen
+  at some pixel of the first frame; the robot camera's ray through that same pixel meets the
+  robot's table at the robot foot, and the wrist goes above it at the clip's height over its
+  surface (scaled as the two eyes' heights). So an object at a pixel of the clip's first image
+  and the hand that takes it land where the robot camera sees that pixel on its table, whatever
+  the person's head pitch and height: the image -> reach mapping is the robot camera's
+  (`table_pixel_map`, a homography between the two table planes). Gravity stays exact.
 - paper-fit: the paper's protocol, below.
 
 The rotation part of the paper's T_robot^world (fixed-axis rpy [-pi/2, 0, -pi/2]) maps its
@@ -44,6 +52,7 @@ class WristAnchor(enum.StrEnum):
 
     CAMERA = "camera"
     CAMERA_PIXEL = "camera-pixel"
+    TABLE = "table"
     PAPER_FIT = "paper-fit"
 
 
@@ -148,7 +157,7 @@ def anchor_pose(R_base_cam: np.ndarray, cam_pos: np.ndarray, anchor: WristAnchor
     if anchor is WristAnchor.CAMERA_PIXEL:
         T[:3, :3] = R
         return T
-    if anchor is not WristAnchor.CAMERA:
+    if anchor not in (WristAnchor.CAMERA, WristAnchor.TABLE):
         raise WorkspaceError(f"anchor {anchor.value!r} is not a camera anchor")
     fwd = R[:, 2].copy()
     fwd[2] = 0.0
@@ -158,6 +167,63 @@ def anchor_pose(R_base_cam: np.ndarray, cam_pos: np.ndarray, anchor: WristAnchor
     x = fwd / n
     T[:3, :3] = np.stack([x, np.cross([0.0, 0.0, 1.0], x), [0.0, 0.0, 1.0]], axis=1)
     return T
+
+
+def table_pixel_map(
+    positions: np.ndarray,
+    R_world_cam: np.ndarray,
+    surface_distance: float,
+    crop_gain: tuple[float, float, float, float],
+    R_base_robot_cam: np.ndarray,
+    robot_cam_pos: np.ndarray,
+    robot_fovy_deg: float,
+    table_z: float,
+) -> np.ndarray:
+    """The table anchor (module doc): positions (N, 3) in the clip's levelled world W (origin at
+    the first camera, z up) -> (N, 3) in the robot base frame, NaN where the map is undefined.
+
+    R_world_cam (3, 3): the first camera (OpenCV axes) in W; surface_distance: m of the work
+    surface below it (> 0); crop_gain (gu, bu, gv, bv): the first frame's normalised image
+    coordinates x / z, y / z -> the policy crop's coordinates in [-1, 1] (u = gu x / z + bu,
+    v = gv y / z + bv; `crop_gains`); the robot camera: OpenCV axes `R_base_robot_cam` (3, 3) at
+    `robot_cam_pos` (3,) m with a square image of vertical field `robot_fovy_deg`; table_z: the
+    robot's table height in m. A position's foot behind the first camera, or a pixel whose robot
+    ray does not come down to the table, gives NaN (such a wrist is nowhere the robot sees).
+    Heights above the surface are scaled by (robot camera height above its table) / surface
+    distance, as the plane's points are by the homography near the image centre.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ShapeError(f"positions: expected (N, 3), got {p.shape}")
+    d = float(surface_distance)
+    h = float(robot_cam_pos[2]) - float(table_z)
+    if not (d > 0 and h > 0):
+        raise WorkspaceError(
+            f"table anchor needs both cameras above their tables (surface {d} m, robot {h} m)"
+        )
+    foot = np.c_[p[:, :2], np.full(len(p), -d)]
+    fc = foot @ np.asarray(R_world_cam, dtype=np.float64)  # into the first camera: R^T x
+    ahead = fc[:, 2] > 1e-6
+    z = np.where(ahead, fc[:, 2], 1.0)
+    gu, bu, gv, bv = crop_gain
+    t = np.tan(np.radians(robot_fovy_deg) / 2)
+    ray_cam = np.c_[(gu * fc[:, 0] / z + bu) * t, (gv * fc[:, 1] / z + bv) * t, np.ones(len(p))]
+    ray = ray_cam @ np.asarray(R_base_robot_cam, dtype=np.float64).T
+    down = ray[:, 2] < -1e-6
+    lam = np.where(down, -h / np.where(down, ray[:, 2], -1.0), np.nan)
+    out = np.asarray(robot_cam_pos, dtype=np.float64) + lam[:, None] * ray
+    out[:, 2] = table_z + (p[:, 2] + d) * (h / d)
+    out[~(ahead & down & np.all(np.isfinite(p), axis=1))] = np.nan
+    return out
+
+
+def crop_gains(
+    fx: float, fy: float, cx: float, cy: float, width: int, height: int
+) -> tuple[float, float, float, float]:
+    """(gu, bu, gv, bv) of `table_pixel_map` for pinhole intrinsics of a width x height frame
+    whose policy image is the centre square (`retarget.pipeline_clip.first_image`)."""
+    half = min(width, height) / 2
+    return fx / half, (cx - width / 2) / half, fy / half, (cy - height / 2) / half
 
 
 def world_to_robot(

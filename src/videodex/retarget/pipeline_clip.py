@@ -54,6 +54,7 @@ from videodex.retarget.wrist import (
     WristOutsideError,
     WristRetargetError,
     WristScaleError,
+    WristSurfaceError,
     retarget_wrist,
 )
 from videodex.robots import leap_hand
@@ -82,6 +83,7 @@ class FailReason(enum.StrEnum):
     PNP_FAILED = "pnp_failed"
     SCALE_FAILED = "scale_failed"  # the camera track could not be made metric (imu / hand)
     OUTSIDE_REACH = "outside_reach"  # an anchored wrist path leaves the robot's reach
+    NO_SURFACE = "no_surface"  # the table anchor found no work surface below the camera
     HAND_RETARGET_FAILED = "hand_retarget_failed"
     INVALID_TRAJECTORY = "invalid_trajectory"
     INTERNAL_ERROR = "internal_error"
@@ -286,6 +288,8 @@ def _run(clip: Clip, cfg: ClipPipelineConfig, stats: dict[str, float]) -> Trajec
                                side=side, **extra)  # fmt: skip
     except WristOutsideError as e:
         raise _Fail(FailReason.OUTSIDE_REACH, f"wrist: {e}") from e
+    except WristSurfaceError as e:
+        raise _Fail(FailReason.NO_SURFACE, f"wrist: {e}") from e
     except WristRetargetError as e:
         lost = (~tracked).mean() > 1 - cfg.wrist.min_good_fraction
         reason = FailReason.TRACKING_LOST if lost else FailReason.PNP_FAILED

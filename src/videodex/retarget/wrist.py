@@ -12,8 +12,11 @@ first camera's gravity:
     T_robot^world  `WristAnchor`: camera (default) puts the levelled first camera on the robot
                    camera's levelled frame (`videodex.robots.cameras`), so a clip keeps where
                    its hand went relative to the eye; camera-pixel puts the first camera on the
-                   robot camera itself; paper-fit is the paper's centring/fitting into the
-                   workspace (+ the paper's augmentation in every case)
+                   robot camera itself; table moves each wrist through the two tables, so a
+                   pixel of the clip's first image maps to the robot table point that the
+                   robot camera sees at that pixel (`geometry.workspace.table_pixel_map`);
+                   paper-fit is the paper's centring/fitting into the workspace (+ the
+                   paper's augmentation in every case)
 
 then the per-frame wrist poses are resampled to 200 steps (RBF), low-passed (zero phase) and
 clipped to the box (the workspace for paper-fit, the robot's reach for an anchor; interpolation
@@ -63,6 +66,8 @@ from videodex.geometry.workspace import (
     WristAnchor,
     anchor_pose,
     clip_to_box,
+    crop_gains,
+    table_pixel_map,
     world_to_robot,
 )
 from videodex.retarget import defaults as clip_defaults
@@ -83,6 +88,10 @@ class WristScaleError(WristRetargetError):
 
 class WristOutsideError(WristRetargetError):
     """An anchored clip whose wrist path leaves the robot's reach by more than allowed."""
+
+
+class WristSurfaceError(WristRetargetError):
+    """A clip the table anchor cannot map: no work surface measured below its first camera."""
 
 
 # The robot's reach for anchored clips (base frame, m): the table-top area the xArm6 wrist can
@@ -250,7 +259,11 @@ def surface_rescale(gravity: GravityEstimate, config: WristConfig) -> float | No
     option off, or a factor outside `config.surface_scale_range`: a plane that is not the
     counter, say the floor)."""
     d = gravity.quality.get("surface_distance")
-    if not config.surface_height or config.anchor is WristAnchor.PAPER_FIT or d is None:
+    if (
+        not config.surface_height
+        or config.anchor in (WristAnchor.PAPER_FIT, WristAnchor.TABLE)  # table: its own heights
+        or d is None
+    ):
         return None
     h = float(config.robot_camera.pos[2]) - config.table_z
     if not (d > 0 and h > 0):
@@ -267,6 +280,53 @@ def robot_anchor(config: WristConfig) -> np.ndarray | None:
         return None
     cam = config.robot_camera
     return anchor_pose(cam.rotation(), np.asarray(cam.pos), config.anchor)
+
+
+def _through_the_table(
+    T_w_wrist: np.ndarray,
+    good: np.ndarray,
+    T_w_c1: np.ndarray,
+    gravity: GravityEstimate,
+    intrinsics: Intrinsics,
+    config: WristConfig,
+) -> float:
+    """The table anchor, in place: each good wrist position of `T_w_wrist` (in W) is replaced by
+    the W position that the camera anchor's pose takes to its `table_pixel_map` robot position;
+    frames the map cannot place are marked not good. Returns the height scale (robot camera
+    height / surface distance). Raises WristSurfaceError without a measured surface or with one
+    whose scale is outside `surface_scale_range` (not the counter: the floor, say)."""
+    d = gravity.quality.get("surface_distance")
+    cam = config.robot_camera
+    h = float(cam.pos[2]) - config.table_z
+    lo, hi = config.surface_scale_range
+    if d is None or not d > 0:
+        raise WristSurfaceError(
+            f"anchor 'table' needs the work surface's distance below the first camera, and "
+            f"gravity method {gravity.method.value!r} measured none (use gravity 'surface')"
+        )
+    if not lo <= h / d <= hi:
+        raise WristSurfaceError(
+            f"anchor 'table': the surface {d:.2f} m below the first camera is not the counter "
+            f"(robot camera {h:.2f} m above its table: scale {h / d:.2f} outside [{lo}, {hi}])"
+        )
+    K = intrinsics
+    mapped = table_pixel_map(
+        T_w_wrist[good, :3, 3], T_w_c1[:3, :3], d,
+        crop_gains(K.fx, K.fy, K.cx, K.cy, K.width, K.height),
+        cam.rotation(), np.asarray(cam.pos), cam.fovy, config.table_z,
+    )  # fmt: skip
+    A = anchor_pose(cam.rotation(), np.asarray(cam.pos), WristAnchor.TABLE)
+    idx = np.flatnonzero(good)
+    T_w_wrist[idx, :3, 3] = (mapped - A[:3, 3]) @ A[:3, :3]  # back into W: A^-1 applied
+    lost = idx[~np.all(np.isfinite(mapped), axis=1)]
+    T_w_wrist[lost] = np.nan
+    good[lost] = False
+    if good.mean() < config.min_good_fraction or good.sum() < 2:
+        raise WristSurfaceError(
+            f"anchor 'table': only {int(good.sum())} of {len(good)} wrist poses lie over the "
+            "table in front of the camera"
+        )
+    return h / float(d)
 
 
 def robot_actions(
@@ -355,6 +415,8 @@ def retarget_wrist(
     surface_scale = surface_rescale(gravity, config)
     if surface_scale is not None:
         T_w_wrist[good, :3, 3] *= surface_scale  # about the first camera, W's origin
+    if anchor is WristAnchor.TABLE:
+        surface_scale = _through_the_table(T_w_wrist, good, T_w_c1, gravity, intrinsics, config)
     per_frame = robot_actions(T_w_wrist, config, augmentation)
     wrist = resample_rbf(per_frame, config.n_steps, times=times)
     duration = times[good][-1] - times[good][0]
