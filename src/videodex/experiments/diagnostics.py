@@ -308,7 +308,7 @@ def target_probe(human_dataset: str | Path, robot_dataset: str | Path, camera: s
     human, robot = TrajectoryStore(human_dataset), TrajectoryStore(robot_dataset)
     h_uv = []
     for prov in human.column("provenance"):
-        clip = json.loads(prov).get("clip", {}) if isinstance(prov, str) else prov.get("clip", {})
+        clip = json.loads(prov).get("clip", {})
         uv = None
         if clip.get("video") is not None:
             uv = annotated_object_pixel(clip["video"], float(clip.get("start") or 0.0))

@@ -215,11 +215,8 @@ def object_frames(
             if idx not in want or idx not in row:
                 continue
             i = row[idx]
-            p = np.linalg.solve(T_cam[i], T_obj[i][:, 3])
-            if p[2] <= 1e-3:
-                continue
-            uv = _in_square(K.project(p[:3]), frame.shape[1], frame.shape[0])
-            if np.abs(uv).max() > 1:
+            uv = _object_pixel(T_cam[i], T_obj[i], K, frame.shape[1], frame.shape[0])
+            if uv is None or np.abs(uv).max() > 1:
                 continue
             images.append(first_image(frame, (size, size)))
             targets.append(uv)
@@ -245,15 +242,10 @@ def workspace_frames(
     import mujoco
     from tqdm import tqdm
 
-    from videodex.robots.cameras import camera_pose
     from videodex.sim.env import SimEnv
     from videodex.sim.scene import IMAGE_SIZE
     from videodex.sim.tasks import make_episodes
 
-    pose = camera_pose(camera)
-    T_cam_base = np.linalg.inv(pose.T_base_cam())
-    f = (IMAGE_SIZE / 2) / np.tan(np.radians(pose.fovy) / 2)
-    K = Intrinsics(f, f, IMAGE_SIZE / 2, IMAGE_SIZE / 2, IMAGE_SIZE, IMAGE_SIZE)
     images, targets = [], []
     envs: dict[tuple[str, str], SimEnv] = {}
     try:
@@ -270,11 +262,8 @@ def workspace_frames(
                     break
                 env.reset(ep)
                 img = env.first_image(IMAGE_SIZE, camera)
-                p = T_cam_base @ np.r_[env.data.body("object").xpos, 1.0]
-                if p[2] <= 1e-3:
-                    continue
-                uv = _in_square(K.project(p[:3]), IMAGE_SIZE, IMAGE_SIZE)
-                if np.abs(uv).max() > 1:
+                uv = camera_pixels(env.data.body("object").xpos[None], camera)[0]
+                if not np.all(np.isfinite(uv)) or np.abs(uv).max() > 1:
                     continue
                 images.append(img)
                 targets.append(uv)
@@ -297,26 +286,39 @@ def annotated_object_pixel(video: str | Path, t: float) -> np.ndarray | None:
     with np.load(gt_path) as gt:
         meta = json.loads(str(gt["meta"]))
         i = int(np.argmin(np.abs(gt["times"] - t)))
-        p = np.linalg.solve(gt["T_world_cam"][i], gt["T_world_object"][i][:, 3])
+        T_cam, T_obj = gt["T_world_cam"][i], gt["T_world_object"][i]
+    K = Intrinsics(**meta["intrinsics"])
+    return _object_pixel(T_cam, T_obj, K, K.width, K.height)
+
+
+def _object_pixel(
+    T_world_cam: np.ndarray, T_world_object: np.ndarray, K: Intrinsics, width: int, height: int
+) -> np.ndarray | None:
+    """The object's pixel (2,) float32 in [-1, 1] over the centre square of a width x height
+    frame seen by a camera (4, 4) with intrinsics K, or None behind the camera."""
+    p = np.linalg.solve(T_world_cam, T_world_object[:, 3])
     if p[2] <= 1e-3:
         return None
-    K = Intrinsics(**meta["intrinsics"])
-    return _in_square(K.project(p[:3]), K.width, K.height)
+    return _in_square(K.project(p[:3]), width, height)
 
 
 def camera_pixels(points: np.ndarray, camera: str) -> np.ndarray:
-    """Points (N, 3) m in the robot base frame -> (N, 2) their pixels in [-1, 1] in the square
-    image of robot camera `camera` (NaN behind it)."""
+    """Points (N, 3) m in the robot base frame -> (N, 2) float32 their pixels in [-1, 1] in
+    the policy's square image (`sim.scene.IMAGE_SIZE`) of robot camera `camera` (NaN behind
+    it)."""
     from videodex.robots.cameras import camera_pose
+    from videodex.sim.scene import IMAGE_SIZE
 
     pose = camera_pose(camera)
-    pc = (
-        np.c_[np.asarray(points, np.float64), np.ones(len(points))]
-        @ np.linalg.inv(pose.T_base_cam()).T
-    )
-    t = np.tan(np.radians(pose.fovy) / 2)
-    z = np.where(pc[:, 2] > 1e-3, pc[:, 2], np.nan)
-    return np.c_[pc[:, 0] / z / t, pc[:, 1] / z / t]
+    T_cam_base = np.linalg.inv(pose.T_base_cam())
+    f = (IMAGE_SIZE / 2) / np.tan(np.radians(pose.fovy) / 2)
+    K = Intrinsics(f, f, IMAGE_SIZE / 2, IMAGE_SIZE / 2, IMAGE_SIZE, IMAGE_SIZE)
+    out = np.full((len(points), 2), np.nan, np.float32)
+    for n, x in enumerate(np.asarray(points, np.float64)):
+        p = T_cam_base @ np.r_[x, 1.0]
+        if p[2] > 1e-3:
+            out[n] = _in_square(K.project(p[:3]), IMAGE_SIZE, IMAGE_SIZE)
+    return out
 
 
 def _in_square(pixel: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -258,20 +258,22 @@ def surface_rescale(gravity: GravityEstimate, config: WristConfig) -> float | No
     robot's table is below the robot camera, or None (no anchor, no measured surface, the
     option off, or a factor outside `config.surface_scale_range`: a plane that is not the
     counter, say the floor)."""
-    d = gravity.quality.get("surface_distance")
-    if (
-        not config.surface_height
-        or config.anchor in (WristAnchor.PAPER_FIT, WristAnchor.TABLE)  # table: its own heights
-        or d is None
-    ):
-        return None
-    h = float(config.robot_camera.pos[2]) - config.table_z
-    if not (d > 0 and h > 0):
-        return None
-    # the plane's distance is along its normal (up): the eye's height above the surface
-    s = h / float(d)
+    if not config.surface_height or config.anchor in (WristAnchor.PAPER_FIT, WristAnchor.TABLE):
+        return None  # the table anchor scales its heights itself (`_through_the_table`)
+    s = _eye_height_ratio(gravity, config)
     lo, hi = config.surface_scale_range
-    return s if lo <= s <= hi else None
+    return s if s is not None and lo <= s <= hi else None
+
+
+def _eye_height_ratio(gravity: GravityEstimate, config: WristConfig) -> float | None:
+    """(robot camera height above its table) / (the measured surface's distance below the
+    first camera), or None where either is missing or not positive. The plane's distance is
+    along its normal (up): the eye's height above the surface."""
+    d = gravity.quality.get("surface_distance")
+    h = float(config.robot_camera.pos[2]) - config.table_z
+    if d is None or not (d > 0 and h > 0):
+        return None
+    return h / float(d)
 
 
 def robot_anchor(config: WristConfig) -> np.ndarray | None:
@@ -295,19 +297,19 @@ def _through_the_table(
     frames the map cannot place are marked not good. Returns the height scale (robot camera
     height / surface distance). Raises WristSurfaceError without a measured surface or with one
     whose scale is outside `surface_scale_range` (not the counter: the floor, say)."""
-    d = gravity.quality.get("surface_distance")
-    cam = config.robot_camera
-    h = float(cam.pos[2]) - config.table_z
-    lo, hi = config.surface_scale_range
-    if d is None or not d > 0:
+    s = _eye_height_ratio(gravity, config)
+    if s is None:
         raise WristSurfaceError(
             f"anchor 'table' needs the work surface's distance below the first camera, and "
             f"gravity method {gravity.method.value!r} measured none (use gravity 'surface')"
         )
-    if not lo <= h / d <= hi:
+    d = float(gravity.quality["surface_distance"])
+    cam = config.robot_camera
+    lo, hi = config.surface_scale_range
+    if not lo <= s <= hi:
         raise WristSurfaceError(
             f"anchor 'table': the surface {d:.2f} m below the first camera is not the counter "
-            f"(robot camera {h:.2f} m above its table: scale {h / d:.2f} outside [{lo}, {hi}])"
+            f"(robot camera {s * d:.2f} m above its table: scale {s:.2f} outside [{lo}, {hi}])"
         )
     K = intrinsics
     mapped = table_pixel_map(
@@ -326,7 +328,7 @@ def _through_the_table(
             f"anchor 'table': only {int(good.sum())} of {len(good)} wrist poses lie over the "
             "table in front of the camera"
         )
-    return h / float(d)
+    return s
 
 
 def robot_actions(
