@@ -205,3 +205,11 @@ def test_table_pixel_map_is_undefined_behind_the_camera_or_above_the_robot_horiz
     out = table_pixel_map(pts, R_wc, d, gains, HEAD.rotation(), np.asarray(HEAD.pos), HEAD.fovy,
                           0.12)  # fmt: skip
     assert np.isnan(out[0]).all() and np.isfinite(out[1:]).all()
+
+
+def test_a_table_anchor_without_the_surface_gravity_is_refused_before_any_clip():
+    from videodex.retarget.pipeline_clip import ClipPipelineConfig
+
+    with pytest.raises(ValueError, match=r"anchor 'table' needs gravity 'surface'.*'vanishing'"):
+        ClipPipelineConfig(gravity="vanishing", wrist=WristConfig(anchor="table"))
+    assert ClipPipelineConfig(gravity="surface", wrist=WristConfig(anchor="table")).wrist.anchor

@@ -34,7 +34,7 @@ from videodex.engine import one_thread
 from videodex.geometry.errors import GeometryError
 from videodex.geometry.gravity import GravityError, GravityMethod
 from videodex.geometry.signal import resample_rbf
-from videodex.geometry.workspace import sample_augmentation
+from videodex.geometry.workspace import WristAnchor, sample_augmentation
 from videodex.perception.detect import detect_frames
 from videodex.perception.detectors import Detector, DetectorError, DetectorKind, make_detector
 from videodex.perception.filters import TrackConfig
@@ -142,6 +142,11 @@ class ClipPipelineConfig:
             raise ValueError(f"min_hand_fraction must lie in (0, 1], got {self.min_hand_fraction}")
         if len(self.image_size) != 2 or min(self.image_size) < 8:
             raise ValueError(f"image_size must be (H, W) >= 8 px, got {self.image_size}")
+        if self.wrist.anchor is WristAnchor.TABLE and self.gravity is not GravityMethod.SURFACE:
+            raise ValueError(
+                f"wrist anchor 'table' needs gravity 'surface' (the work surface's distance "
+                f"below the first camera), got gravity {self.gravity.value!r}"
+            )
 
     def summary(self) -> dict[str, Any]:
         """The settings that shape an episode, JSON-ready."""
