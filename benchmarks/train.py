@@ -26,7 +26,11 @@ element), on the training threads. bound = bandwidth / bytes per step (steps/s a
 limit); ratio = bound / measured steps/s (1.0 = at the roofline). For context, the compute
 bound: matmul FLOPs per step (torch's FlopCounterMode, forward + backward) over the rate of a
 cache-resident 512^3 GEMM on the same threads (float32; bf16 for the bf16 variants, an upper
-bound for them since their DMP matmuls stay float32). Bandwidth, GEMM rate and every variant's
+bound for them since their DMP matmuls stay float32). The roofline of a step is the lower of
+the two ceilings: no step moves its bytes faster than the triad nor does its matmul FLOPs
+faster than the GEMM, so roof = min(bound, compute) steps/s, and roof ratio = roof / measured
+steps/s is how far training is from what either ceiling allows (a step that is compute bound
+cannot reach the memory bound). Bandwidth, GEMM rate and every variant's
 steps/s are measured in the same rounds, interleaved, and reported as medians over rounds (the
 ratio as the median of per-round ratios), so a shared machine slows bound and training alike.
 Variants: N = 300 and N = 30 basis functions; the paper's head (the default) and the opt-in
@@ -198,6 +202,9 @@ def roofline(rounds: int, steps: int) -> dict:
             "bound_steps_per_s": round(med(bound), 1),
             "ratio": round(med(bd / s for bd, s in zip(bound, sps[k], strict=True)), 2),
             "compute_bound_steps_per_s": round(med(p / gf for p in rate), 1),
+            "roof_ratio": round(
+                med(min(bd, p / gf) / s for bd, p, s in zip(bound, rate, sps[k], strict=True)), 2
+            ),
         }
     return out
 
@@ -209,18 +216,20 @@ def print_table(r: dict) -> None:
         f"{r['gemm512_bf16_gflops']}); medians of {r['rounds']} interleaved rounds (shared "
         f"machine, 1-min load {r['loadavg_1min']})"
     )
-    cols = ("variant", "params", "MB/step", "GFLOP", "steps/s", "best", "bound", "ratio", "compute")
-    print("{:<19}{:>10}{:>9}{:>8}{:>9}{:>8}{:>8}{:>7}{:>9}".format(*cols))
+    cols = ("variant", "params", "MB/step", "GFLOP", "steps/s", "best", "bound", "ratio", "compute",
+            "roof ratio")  # fmt: skip
+    print("{:<19}{:>10}{:>9}{:>8}{:>9}{:>8}{:>8}{:>7}{:>9}{:>11}".format(*cols))
     for k, v in r.items():
         if isinstance(v, dict):
             print(
                 f"{k:<19}{v['params']:>10}{v['mb_per_step']:>9}{v['gflop_per_step']:>8}"
                 f"{v['steps_per_s']:>9}{v['steps_per_s_best']:>8}{v['bound_steps_per_s']:>8}"
-                f"{v['ratio']:>7}{v['compute_bound_steps_per_s']:>9}"
+                f"{v['ratio']:>7}{v['compute_bound_steps_per_s']:>9}{v['roof_ratio']:>11}"
             )
     print(
         "bound: steps/s at the triad bandwidth; ratio: bound / steps/s; best: the fastest "
-        "round; compute: steps/s at the 512^3 GEMM rate"
+        "round; compute: steps/s at the 512^3 GEMM rate; roof ratio: min(bound, compute) / "
+        "steps/s (the roofline with both ceilings)"
     )
 
 
