@@ -79,7 +79,9 @@ def test_quick_study_end_to_end_and_resumes(tmp_path):
     assert "## Diagnostics" in report and "human fit on robot" in report  # the transfer probe
     prior = json.loads(next((tmp_path / "cache" / "visual-prior").glob("*/key.json")).read_text())
     assert prior["objective"] == "localise" and prior["readout"] == "features"
-    assert json.loads((tmp_path / "eff" / "results.json").read_text())["points"]
+    saved = json.loads((tmp_path / "eff" / "results.json").read_text())
+    assert saved["points"] and saved["verdict"]["met"] in (True, False)
+    assert "## Verdict" in report and ("**Met.**" in report or "**Not met.**" in report)
     again = run_efficiency(tmp_path / "eff2", scale, "quick", **kw)  # every cell cached
     assert again["points"] == res["points"] and again["wall_s"] < res["wall_s"]
     with pytest.raises(ConfigError, match="collects"):

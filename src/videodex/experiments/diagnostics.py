@@ -520,9 +520,12 @@ def shape_reading(
     return out
 
 
-def diagnose(ctx: Any, recipe: Any, tasks: tuple[Any, ...]) -> list[str]:
+def diagnose(
+    ctx: Any, recipe: Any, tasks: tuple[Any, ...], figures: dict[str, Any] | None = None
+) -> list[str]:
     """The Diagnostics section for `recipe` (a VideoDex recipe) on `tasks`, from the cached
-    stages of `ctx` (an experiments Context)."""
+    stages of `ctx` (an experiments Context). figures: a dict that receives the probes' numbers
+    (`probes`, `cross`, `target`: task -> the probe's result), for a verdict that cites them."""
     from videodex.experiments import stages
     from videodex.experiments.cells import encoder_weights
 
@@ -537,4 +540,6 @@ def diagnose(ctx: Any, recipe: Any, tasks: tuple[Any, ...]) -> list[str]:
         probes[task.value] = localization_probe(r, recipe.encoder, weights, size, fmt)
         cross[task.value] = cross_domain_probe(h, r, recipe.encoder, weights, size, fmt)
         target[task.value] = target_probe(h, r, recipe.camera.value)
+    if figures is not None:
+        figures.update(probes=probes, cross=cross, target=target)
     return markdown(human, robot, probes, recipe.encoder, cross, target, recipe.camera.value)

@@ -33,6 +33,8 @@ from videodex.experiments.cells import Context, evaluate_policy
 from videodex.experiments.recipe import ConfigError, Recipe, Scale
 from videodex.experiments.report import figure_png, say
 from videodex.experiments.stages import default_compute
+from videodex.experiments.verdict import markdown as verdict_markdown
+from videodex.experiments.verdict import verdict
 from videodex.geometry.workspace import WristAnchor
 from videodex.policy.config import Method
 from videodex.policy.device import Compute
@@ -173,15 +175,18 @@ def run_efficiency(
                     p.error = f"{type(e).__name__}: {e}"
                     log.exception("efficiency %s %s %d failed", label, task.value, count)
                 _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute)
-    extra = _diagnostics(ctx, table, use_tasks, points)
-    return _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute, extra)
+    figures: dict[str, Any] = {}
+    extra = _diagnostics(ctx, table, use_tasks, points, figures)
+    return _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute, extra,
+                  figures)  # fmt: skip
 
 
 def _diagnostics(ctx: Context, table: dict[str, Recipe], tasks: tuple[Task, ...],
-                 points: list[Point]) -> list[str] | None:  # fmt: skip
+                 points: list[Point], figures: dict[str, Any]) -> list[str] | None:  # fmt: skip
     """The Diagnostics section (`experiments.diagnostics`: the localisation and cross-domain
     probes of the visual prior, the two kinds of wrist paths) for the first row that pretrains
-    on human clips, over the tasks where it ran. A failure is reported, not raised."""
+    on human clips, over the tasks where it ran; their numbers go into `figures`. A failure is
+    reported, not raised."""
     from videodex.experiments.diagnostics import diagnose
 
     label = next((k for k, r in table.items() if r.uses_human and r.human_task is None), None)
@@ -189,7 +194,7 @@ def _diagnostics(ctx: Context, table: dict[str, Recipe], tasks: tuple[Task, ...]
     if label is None or not ran:
         return None
     try:
-        return diagnose(ctx, table[label], tuple(t for t in tasks if t.value in ran))
+        return diagnose(ctx, table[label], tuple(t for t in tasks if t.value in ran), figures)
     except Exception as e:  # the study is the result; the section says what went wrong
         log.exception("efficiency diagnostics failed")
         return ["## Diagnostics", "", f"Not computed: {type(e).__name__}: {e}", ""]
@@ -226,10 +231,12 @@ def baseline_of(row: str, rows: set[str]) -> str:
 
 
 def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], seconds: float,
-           compute: Compute, diagnostics: list[str] | None = None) -> dict[str, Any]:  # fmt: skip
+           compute: Compute, diagnostics: list[str] | None = None,
+           figures: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
+    pts, diffs = [p.to_dict() for p in points], differences(points)
     results = {"scale": scale_name, "scale_config": scale.to_dict(),
-               "compute": compute.to_dict(), "split": SPLIT,
-               "points": [p.to_dict() for p in points], "differences": differences(points),
+               "compute": compute.to_dict(), "split": SPLIT, "points": pts, "differences": diffs,
+               "verdict": verdict(diffs, pts, figures, VIDEODEX_ROW, BASELINE_ROW, ORACLE_ROW),
                "wall_s": seconds}  # fmt: skip
     atomic_write_json(out / "results.json", results)
     try:
@@ -287,6 +294,8 @@ def markdown(results: dict[str, Any]) -> list[str]:
             lines.append(f"| {d['row']} | {against} | {d['task']} | {d['demos']} | "
                          f"{d['diff']:+.3f} | [{lo:+.3f}, {hi:+.3f}] | {ex} |")  # fmt: skip
         lines.append("")
+    if results.get("verdict"):
+        lines += verdict_markdown(results["verdict"], VIDEODEX_ROW, BASELINE_ROW)
     errs = [p for p in pts if p["error"]]
     if errs:
         lines += ["## Failed points", ""]
