@@ -24,3 +24,24 @@ def test_two_visual_priors_and_two_user_files_get_two_keys(tmp_path):
     user.write_bytes(b"two")  # replaced in place: another encoder
     assert weights_key(ctx, str(user)) != first
     assert weights_key(ctx, None) is None
+
+
+def test_the_action_point_keys_a_policy_only_when_it_is_not_the_wrist():
+    import dataclasses
+
+    import pytest
+
+    from videodex.experiments.recipe import ConfigError, Recipe
+    from videodex.experiments.stages import learner_key
+
+    scale = SCALES["demo"]
+    wrist = learner_key(scale.resolve(Recipe()))
+    assert "action_point" not in wrist  # keys of policies trained before the option stay
+    assert learner_key(scale.resolve(Recipe(action_point="wrist"))) == wrist
+    grasp = learner_key(scale.resolve(Recipe(action_point="grasp")))
+    assert grasp == {**wrist, "action_point": "grasp"}
+    on_grasp = dataclasses.replace(scale, action_point="grasp")
+    assert learner_key(on_grasp.resolve(Recipe())) == grasp  # the scale's default fills in
+    assert learner_key(on_grasp.resolve(Recipe(action_point="wrist"))) == wrist
+    with pytest.raises(ConfigError, match="action_point"):
+        Recipe(action_point="palm")

@@ -67,6 +67,13 @@ def experiment(
     oracle: Annotated[
         bool, typer.Option(help="efficiency: add the oracle row (true object position)")
     ] = False,
+    split: Annotated[
+        str,
+        typer.Option(
+            help="efficiency: the episodes' objects, test (the study) or train (choose a "
+            "setting without looking at the test objects)"
+        ),
+    ] = "test",
     device: common.DeviceOpt = "auto",
     precision: common.PrecisionOpt = "auto",
     engine: common.EngineOpt = "local",
@@ -128,7 +135,7 @@ def experiment(
             res = run_efficiency(out, sc, scale_name, cache_root=cache_root, tasks=task_tuple,
                                  counts=tuple(demos) if demos else None,
                                  rows=tuple(rows) if rows else None, oracle=oracle,
-                                 compute=compute)  # fmt: skip
+                                 compute=compute, split=split)  # fmt: skip
         except ValueError as e:  # a row label or count the study does not know
             fail(str(e))
         for line in markdown(res)[8:]:

@@ -108,6 +108,7 @@ def train_policy(ctx: Context, recipe: Recipe, task: Task, seed: int) -> Path:
         image_size=scale.image_size,
         camera=recipe.camera.value,
         camera_pose=camera_pose(recipe.camera).to_dict(),
+        action_point=recipe.action_point or "wrist",
     )
     tcfg = TrainConfig(
         method=recipe.method,

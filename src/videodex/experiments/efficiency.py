@@ -44,7 +44,8 @@ log = logging.getLogger(__name__)
 
 EFFICIENCY_TASKS = (Task.PICK, Task.PLACE)
 BOOTSTRAP = 10_000
-SPLIT = "test"
+SPLIT = "test"  # the study's objects; `train` (seen objects, new placements) chooses settings
+SPLITS = ("test", "train")
 VIDEODEX_ROW, BASELINE_ROW = "VideoDex", "BC-NDP"
 ROWS: dict[str, Recipe] = {
     VIDEODEX_ROW: Recipe(),
@@ -65,6 +66,10 @@ EXTRA_ROWS: dict[str, Recipe] = {
     # the human data is the robot camera's
     "VideoDex-Table": Recipe(wrist_anchor=WristAnchor.TABLE),
     "VideoDex-Table-Point": Recipe(wrist_anchor=WristAnchor.TABLE, visual_readout="point"),
+    # the policy predicts the hand's grasp point, not the wrist (`policy.config.ActionPoint`)
+    "VideoDex-Grasp": Recipe(action_point="grasp"),
+    "BC-NDP-Grasp": Recipe(method=Method.BC_NDP, action_point="grasp"),
+    "VideoDex-Table-Grasp": Recipe(wrist_anchor=WristAnchor.TABLE, action_point="grasp"),
 }
 COUNTS = {"quick": (3, 6), "demo": (10, 25), "full": (10, 25, 50, 125)}
 
@@ -129,10 +134,14 @@ def run_efficiency(
     oracle: bool = False,
     keep_going: bool = True,
     compute: Compute | None = None,
+    split: str = SPLIT,
 ) -> dict[str, Any]:
     """Run the study (module docstring) into `out`: results.json, report.md, efficiency.png.
     compute: the resolved device and precision of every torch stage (default the device auto
-    picks, fp32), recorded in results.json. Returns the results dict."""
+    picks, fp32), recorded in results.json; split: the objects of the episodes (`test`, or
+    `train` to choose a setting without looking at the test objects). Returns the results dict."""
+    if split not in SPLITS:
+        raise ConfigError(f"split must be one of {SPLITS}, got {split!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     use_tasks = tuple(Task(t) for t in (tasks or EFFICIENCY_TASKS))
@@ -165,7 +174,7 @@ def run_efficiency(
                 say(f"efficiency | {label} | {task.value} | {count} demos")
                 try:
                     for seed in scale.seeds:
-                        res = evaluate_policy(ctx, r, task, seed, SPLIT, videos=0)
+                        res = evaluate_policy(ctx, r, task, seed, split, videos=0)
                         p.outcomes.append([bool(x) for x in res["outcomes"]])
                 except KeyboardInterrupt:
                     raise
@@ -174,11 +183,12 @@ def run_efficiency(
                         raise
                     p.error = f"{type(e).__name__}: {e}"
                     log.exception("efficiency %s %s %d failed", label, task.value, count)
-                _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute)
+                _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute,
+                       split=split)  # fmt: skip
     figures: dict[str, Any] = {}
     extra = _diagnostics(ctx, table, use_tasks, points, figures)
     return _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute, extra,
-                  figures)  # fmt: skip
+                  figures, split)  # fmt: skip
 
 
 def _diagnostics(ctx: Context, table: dict[str, Recipe], tasks: tuple[Task, ...],
@@ -232,12 +242,12 @@ def baseline_of(row: str, rows: set[str]) -> str:
 
 def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], seconds: float,
            compute: Compute, diagnostics: list[str] | None = None,
-           figures: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
+           figures: dict[str, Any] | None = None, split: str = SPLIT) -> dict[str, Any]:  # fmt: skip
     pts, diffs = [p.to_dict() for p in points], differences(points)
+    judged = verdict(diffs, pts, figures, VIDEODEX_ROW, BASELINE_ROW, ORACLE_ROW)
     results = {"scale": scale_name, "scale_config": scale.to_dict(),
-               "compute": compute.to_dict(), "split": SPLIT, "points": pts, "differences": diffs,
-               "verdict": verdict(diffs, pts, figures, VIDEODEX_ROW, BASELINE_ROW, ORACLE_ROW),
-               "wall_s": seconds}  # fmt: skip
+               "compute": compute.to_dict(), "split": split, "points": pts, "differences": diffs,
+               "verdict": judged if split == SPLIT else None, "wall_s": seconds}  # fmt: skip
     atomic_write_json(out / "results.json", results)
     try:
         atomic_write_bytes(out / "efficiency.png", plot(results))
@@ -256,7 +266,7 @@ def markdown(results: dict[str, Any]) -> list[str]:
     rows = list(dict.fromkeys(p["row"] for p in pts))
     sc = results["scale_config"]
     lines = [
-        "# Data efficiency: success against robot demos (test objects)",
+        f"# Data efficiency: success against robot demos ({_objects(results)})",
         "",
         f"Scale `{results['scale']}`: {sc['eval_episodes']} paired episodes x "
         f"{len(sc['seeds'])} training seed(s) per point, encoder `{sc['encoder']}` "
@@ -304,6 +314,13 @@ def markdown(results: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _objects(results: dict[str, Any]) -> str:
+    """What the episodes' objects were, for titles."""
+    if results.get("split", SPLIT) == SPLIT:
+        return "test objects"
+    return "train objects: for choosing settings"
+
+
 def _demo_axis(ax, counts: list[int]) -> None:
     """A log demo-count axis labelled with the counts themselves."""
     ax.set_xscale("log")
@@ -337,7 +354,7 @@ def plot(results: dict[str, Any]) -> bytes:
             ax.errorbar(x, y, yerr=err.T, marker="o", capsize=3, label=row)
         _demo_axis(ax, counts)
         ax.set_ylim(-0.02, 1.02)
-        ax.set_title(f"{task}: test objects")
+        ax.set_title(f"{task}: {_objects(results)}")
         ax.set_xlabel("robot demos")
         ax.set_ylabel("success")
         if ax.get_legend_handles_labels()[0]:

@@ -18,7 +18,7 @@ from videodex.data.trajectory import Embodiment, Task
 from videodex.geometry.gravity import GravityMethod
 from videodex.geometry.scale import ScaleMethod
 from videodex.geometry.workspace import WristAnchor
-from videodex.policy.config import METHODS, ConfigError, Method
+from videodex.policy.config import METHODS, ActionPoint, ConfigError, Method
 from videodex.retarget.wrist import WristConfig
 from videodex.robots.cameras import DEFAULT_CAMERA, PolicyCamera
 
@@ -59,6 +59,15 @@ class VisualObjective(enum.StrEnum):
     LOCALISE = "localise"
 
 
+def _action_point(value: str) -> str:
+    try:
+        return ActionPoint(value).value
+    except ValueError:
+        raise ConfigError(
+            f"action_point must be one of {[p.value for p in ActionPoint]}, got {value!r}"
+        ) from None
+
+
 @dataclasses.dataclass(frozen=True)
 class Recipe:
     """How one policy is made. Defaults are the paper's VideoDex."""
@@ -87,6 +96,9 @@ class Recipe:
     oracle: bool = False  # the true object position is an extra policy input (an upper bound)
     # what a tiny localising visual prior gives the policy (None: the scale's `visual_readout`)
     visual_readout: str | None = None
+    # the hand point whose position the policy predicts (`policy.config.ActionPoint`; None: the
+    # scale's `action_point`)
+    action_point: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "wrist_anchor", WristAnchor(self.wrist_anchor))
@@ -113,6 +125,8 @@ class Recipe:
             raise ConfigError(f"human_noise must be >= 0, got {self.human_noise}")
         if self.demos_per_object is not None and self.demos_per_object < 1:
             raise ConfigError(f"demos_per_object must be >= 1, got {self.demos_per_object}")
+        if self.action_point is not None:
+            object.__setattr__(self, "action_point", _action_point(self.action_point))
 
     @property
     def uses_human(self) -> bool:
@@ -155,9 +169,13 @@ class Scale:
     # episodes, seed 0): VideoDex on the held-out two 0.54 with `features`, 0.46 with `point`
     # (BC-NDP 0.42 / 0.38); `point` stays as the efficiency rows *-Point
     visual_readout: str = "features"
+    # the hand point whose position every policy predicts (`policy.config.ActionPoint`) where
+    # a recipe does not name one
+    action_point: str = "wrist"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))
+        object.__setattr__(self, "action_point", _action_point(self.action_point))
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         for name in ("human_clips", "eval_episodes", "image_size", "workers"):
             if getattr(self, name) < 1:
@@ -168,6 +186,8 @@ class Scale:
     def resolve(self, recipe: Recipe) -> Recipe:
         """`recipe` with this scale's encoder where the recipe keeps the default (ResNet-18):
         the demo's CPU budget takes a small encoder, the paper's protocol ResNet-18."""
+        if recipe.action_point is None:
+            recipe = dataclasses.replace(recipe, action_point=self.action_point)
         if recipe.encoder == DEFAULT_ENCODER and self.encoder != DEFAULT_ENCODER:
             return dataclasses.replace(recipe, encoder=self.encoder)
         return recipe

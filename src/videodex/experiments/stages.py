@@ -361,4 +361,6 @@ def learner_key(recipe: Recipe) -> dict[str, Any]:
             d.pop(k)
     if recipe.encoder_init is not EncoderInit.FILE:
         d.pop("encoder_weights")
+    if d.get("action_point") in (None, "wrist"):  # the paper's: keys from before it stay
+        d.pop("action_point", None)
     return d

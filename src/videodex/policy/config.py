@@ -26,6 +26,27 @@ class Architecture(enum.StrEnum):
     RNN = "rnn"  # a GRU unrolled over time on the visual feature, two-stream MLP per step
 
 
+class ActionPoint(enum.StrEnum):
+    """The hand point whose position a policy predicts (with the wrist's rotation).
+
+    wrist: the wrist itself (the paper). grasp: the embodiment's grasp point
+    (`robots.assembly.GRASP_POINT`), where a closed hand holds an object: it goes to the object
+    whatever the hand's yaw or grasp style, where a wrist behind the object turns around it with
+    the hand. The datasets keep wrist poses; the policy's normaliser converts (`data.stats`).
+    """
+
+    WRIST = "wrist"
+    GRASP = "grasp"
+
+    def offset(self, embodiment: Embodiment | str):
+        """(3,) m in the wrist frame, or None for the wrist."""
+        if self is ActionPoint.WRIST:
+            return None
+        from videodex.robots.assembly import GRASP_POINT
+
+        return GRASP_POINT[Embodiment(embodiment)].copy()
+
+
 class Method(enum.StrEnum):
     VIDEODEX = "videodex"
     BC_NDP = "bc-ndp"
@@ -73,9 +94,12 @@ class PolicyConfig:
     # and deployment checks its calibrated camera against it
     camera: str = "head"
     camera_pose: dict[str, Any] | None = None
+    # the hand point whose position the policy predicts (`ActionPoint`; its normaliser converts)
+    action_point: ActionPoint = ActionPoint.WRIST
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "architecture", Architecture(self.architecture))
+        object.__setattr__(self, "action_point", ActionPoint(self.action_point))
         if self.hand_dim not in (Embodiment.LEAP.hand_dim, Embodiment.GRIPPER.hand_dim):
             raise ConfigError(f"hand_dim must be 16 (leap) or 1 (gripper), got {self.hand_dim}")
         for name in ("image_size", "hidden", "n_basis", "rnn_hidden"):

@@ -47,6 +47,7 @@ from videodex.policy.train_data import (
     batch_indices,
     cache_frozen_features,
     load_stage,
+    store_stats,
 )
 
 log = logging.getLogger(__name__)
@@ -148,7 +149,8 @@ def train_oracle(
             f"policy hand_dim {policy_cfg.hand_dim} != dataset's {store.info.embodiment.hand_dim}"
         )
     extras = _check_extras(extras, len(store), str(store.root))
-    stats, xstats = store.stats(), extra_stats(extras)
+    point = policy_cfg.action_point.offset(store.info.embodiment)
+    stats, xstats = store_stats(store, point), extra_stats(extras)
     device = train_cfg.device.resolve()
 
     torch.manual_seed(train_cfg.seed)

@@ -37,6 +37,7 @@ from videodex.policy.train_data import (
     batch_indices,
     cache_frozen_features,
     load_stage,
+    store_stats,
 )
 
 log = logging.getLogger(__name__)
@@ -232,10 +233,11 @@ def _open_data(
         raise ConfigError(
             f"policy hand_dim {policy_cfg.hand_dim} != dataset's {embodiment.hand_dim}"
         )
+    point = policy_cfg.action_point.offset(embodiment)
     if train_cfg.normalizer == "merged":
-        stats = merge_stats([s.stats() for s in stores])
+        stats = merge_stats([store_stats(s, point) for s in stores])
     else:  # one normaliser for every method: the robot (fine-tuning) data alone
-        stats = stages[-1][1].stats()
+        stats = store_stats(stages[-1][1], point)
     datasets = {n: {"path": str(s.root), "fingerprint": s.fingerprint()} for n, s, _ in stages}
     tasks = sorted(set(stages[-1][1].column("task")))
     return _Data(stages, stats, embodiment, datasets, tasks)

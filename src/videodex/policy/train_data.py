@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from videodex.data.atomic import atomic_open
-from videodex.data.stats import NormStats
+from videodex.data.stats import NormStats, compute_stats
 from videodex.data.store import TrajectoryStore
 from videodex.policy.augment import build_augment, to_float
 from videodex.policy.config import PolicyConfig, TrainConfig
@@ -35,6 +35,15 @@ class StageData:
 
     def __len__(self) -> int:
         return int(self.states.shape[0])
+
+
+def store_stats(store: TrajectoryStore, point: np.ndarray | None = None) -> NormStats:
+    """The normaliser of `store`'s data for a policy that acts on `point` (3,) m in the wrist
+    frame (`policy.config.ActionPoint.offset`; None: the wrist, the store's cached statistics)."""
+    if point is None:
+        return store.stats()
+    actions = np.concatenate([store.arrays("wrist"), store.arrays("hand")], axis=2)
+    return compute_stats(actions, store.arrays("state"), point)
 
 
 def load_stage(name: str, store: TrajectoryStore, stats: NormStats) -> StageData:
