@@ -89,3 +89,11 @@ def test_markdown_and_reading_follow_the_numbers():
 def test_probe_needs_enough_demos(tmp_path):
     store = _store(tmp_path, 4, image_from_xy=True)
     assert dg.localization_probe(store.root, "tiny", None, 32) == {"episodes": 4}
+
+
+def test_goals_follow_the_point_the_policy_acts_on(tmp_path):
+    store = _store(tmp_path, 3, image_from_xy=False)
+    wrist = dg.goals(store)
+    # palm down (rotation vector 0): the grasp point lies ahead along x, towards +y, below
+    point = dg.goals(store, np.array([0.13, -0.02, 0.05]))
+    np.testing.assert_allclose(point - wrist, np.tile([0.13, 0.02, -0.05], (3, 1)), atol=1e-6)

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from videodex.data.stats import wrist_to_point
 from videodex.data.store import TrajectoryStore
 
 PROBE_FOLDS = 5
@@ -269,6 +270,7 @@ def cross_domain_probe(
     weights: str | None,
     image_size: int,
     weights_format: str = "videodex",
+    point: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Does an image -> grasp-point mapping learned on human first images transfer to robot
     first images? (module doc, 3). The ridge is fitted on the human clips' frozen first-image
@@ -276,14 +278,15 @@ def cross_domain_probe(
 
     Returns `human` and `robot` (episode counts) and, per feature set (`random`: the encoder
     at random init, seed 0; `prior`: with `weights`), the errors of `cross_domain_errors` in
-    cm. Counts only below 2 * PROBE_FOLDS human clips or 2 robot demos.
+    cm. Counts only below 2 * PROBE_FOLDS human clips or 2 robot demos. point: the hand point
+    the policy acts on (`policy.config.ActionPoint.offset`; None: the wrist), whose place at the
+    grasp is the goal.
     """
     human, robot = TrajectoryStore(human_dataset), TrajectoryStore(robot_dataset)
     out: dict[str, Any] = {"human": len(human), "robot": len(robot)}
     if len(human) < 2 * PROBE_FOLDS or len(robot) < 2:
         return out
-    h_goal = grasp_points(human.arrays("wrist"), hand=human.arrays("hand")) * 100  # cm
-    r_goal = grasp_points(robot.arrays("wrist"), hand=robot.arrays("hand")) * 100
+    h_goal, r_goal = goals(human, point) * 100, goals(robot, point) * 100  # cm
     h_img, r_img = human.arrays("image"), robot.arrays("image")
     for name, enc in _probe_encoders(encoder, weights, weights_format):
         h_feat, r_feat = _features(enc, h_img, image_size), _features(enc, r_img, image_size)
@@ -291,7 +294,17 @@ def cross_domain_probe(
     return out
 
 
-def target_probe(human_dataset: str | Path, robot_dataset: str | Path, camera: str) -> dict:
+def goals(store: TrajectoryStore, point: np.ndarray | None = None) -> np.ndarray:
+    """(E, 3) m: where each episode's hand point (`point` in the wrist frame; None: the wrist)
+    is at the grasp (`grasp_points`)."""
+    wrist = store.arrays("wrist")
+    if point is not None:
+        wrist = wrist_to_point(wrist.astype(np.float64), np.asarray(point, np.float64))
+    return grasp_points(wrist, hand=store.arrays("hand"))
+
+
+def target_probe(human_dataset: str | Path, robot_dataset: str | Path, camera: str,
+                 point: np.ndarray | None = None) -> dict:  # fmt: skip
     """Do the trajectories say where to go, given where the object is seen? (module doc, 4).
 
     The same `cross_domain_errors` as `cross_domain_probe`, with the object's pixel in the first
@@ -322,8 +335,7 @@ def target_probe(human_dataset: str | Path, robot_dataset: str | Path, camera: s
         return out
     r_xy = np.asarray([v for v in xy if v is not None], np.float64)
     r_uv = camera_pixels(np.c_[r_xy, np.full(len(r_xy), TABLE_TOP_Z)], camera)
-    h_goal = grasp_points(human.arrays("wrist"), hand=human.arrays("hand"))[h_keep] * 100
-    r_goal = grasp_points(robot.arrays("wrist"), hand=robot.arrays("hand"))[r_keep] * 100
+    h_goal, r_goal = goals(human, point)[h_keep] * 100, goals(robot, point)[r_keep] * 100
     out.update(cross_domain_errors(h_uv[h_keep], h_goal, r_uv, r_goal, ridge=TARGET_RIDGE))
     out["human_spread"] = float(np.linalg.norm(h_goal - h_goal.mean(axis=0), axis=1).mean())
     return out
@@ -528,8 +540,10 @@ def diagnose(
     (`probes`, `cross`, `target`: task -> the probe's result), for a verdict that cites them."""
     from videodex.experiments import stages
     from videodex.experiments.cells import encoder_weights
+    from videodex.policy.config import ActionPoint
 
     recipe = ctx.scale.resolve(recipe)
+    point = ActionPoint(recipe.action_point or "wrist").offset(recipe.embodiment)
     human, robot, probes, cross, target = {}, {}, {}, {}, {}
     weights, fmt = encoder_weights(ctx, recipe)
     size = ctx.scale.image_size
@@ -538,8 +552,16 @@ def diagnose(
         r = stages.robot_dataset(ctx.cache, task, recipe.embodiment, ctx.scale, recipe.camera)
         human[task.value], robot[task.value] = trajectory_stats(h), trajectory_stats(r)
         probes[task.value] = localization_probe(r, recipe.encoder, weights, size, fmt)
-        cross[task.value] = cross_domain_probe(h, r, recipe.encoder, weights, size, fmt)
-        target[task.value] = target_probe(h, r, recipe.camera.value)
+        cross[task.value] = cross_domain_probe(h, r, recipe.encoder, weights, size, fmt, point)
+        target[task.value] = target_probe(h, r, recipe.camera.value, point)
     if figures is not None:
         figures.update(probes=probes, cross=cross, target=target)
-    return markdown(human, robot, probes, recipe.encoder, cross, target, recipe.camera.value)
+    lines = markdown(human, robot, probes, recipe.encoder, cross, target, recipe.camera.value)
+    if point is not None:  # the probes' goal is the point the policies act on
+        lines[2:2] = [
+            f"The policies act on the hand's grasp point ({', '.join(f'{v:+.2f}' for v in point)}"
+            " m in the wrist frame, `robots.assembly.GRASP_POINT`), so the probes' goal is where "
+            "that point is at the grasp, not the wrist.",
+            "",
+        ]
+    return lines
