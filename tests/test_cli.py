@@ -112,3 +112,19 @@ def test_bad_input_names_it(tmp_path):
         ],
     )
     assert res.exit_code == 2 and "nothing" in res.output
+
+
+def test_train_on_the_grasp_point_saves_it_with_the_policy(tmp_path):
+    from videodex.policy import checkpoint
+
+    ds = tmp_path / "toy"
+    assert runner.invoke(app, ["data", "toy", str(ds), "--n", "6"]).exit_code == 0
+    run = tmp_path / "run"
+    res = runner.invoke(app, ["train", "--out", str(run), "--method", "bc-ndp", "--finetune",
+                              str(ds), "--smoke", "--device", "cpu", "--action-point", "grasp"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    blob = checkpoint.load(run / "policy.pt")
+    assert blob["policy_config"].action_point.value == "grasp" and blob["stats"].point is not None
+    res = runner.invoke(app, ["train", "--out", str(tmp_path / "x"), "--finetune", str(ds),
+                              "--smoke", "--action-point", "palm"])  # fmt: skip
+    assert res.exit_code != 0 and "palm" in res.output

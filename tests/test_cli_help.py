@@ -74,7 +74,7 @@ def test_categorical_options_are_enums():
     categorical = {"task", "embodiment", "split", "source", "method", "device", "engine",
                    "gravity", "camera", "metric_scale", "anchor", "detector", "hand", "backend",
                    "arm_mode", "encoder", "similarity", "view", "side", "hand_method", "scale",
-                   "script", "name", "precision"}  # fmt: skip
+                   "script", "name", "precision", "action_point"}  # fmt: skip
     # values that are not from a fixed list: a device or a file, a LeRobot feature name, a
     # torch device with its GPU index (auto | cpu | cuda | cuda:N, checked by its callback)
     free = {("deploy", "camera"), ("teleop", "camera"), ("teleop", "source"),

@@ -22,6 +22,7 @@ Experiment = enum.StrEnum(
 )  # fmt: skip
 Scale = enum.StrEnum("Scale", [("QUICK", "quick"), ("DEMO", "demo"), ("FULL", "full")])
 NAMES = " | ".join(e.value for e in Experiment)
+Split = common.choice("videodex.sim.objects", "Split")
 
 
 def _weights(items: list[str] | None) -> dict[str, str]:
@@ -68,7 +69,7 @@ def experiment(
         bool, typer.Option(help="efficiency: add the oracle row (true object position)")
     ] = False,
     split: Annotated[
-        str,
+        Split,
         typer.Option(
             help="efficiency: the episodes' objects, test (the study) or train (choose a "
             "setting without looking at the test objects)"
@@ -135,7 +136,7 @@ def experiment(
             res = run_efficiency(out, sc, scale_name, cache_root=cache_root, tasks=task_tuple,
                                  counts=tuple(demos) if demos else None,
                                  rows=tuple(rows) if rows else None, oracle=oracle,
-                                 compute=compute, split=split)  # fmt: skip
+                                 compute=compute, split=str(split))  # fmt: skip
         except ValueError as e:  # a row label or count the study does not know
             fail(str(e))
         for line in markdown(res)[8:]:

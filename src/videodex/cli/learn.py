@@ -13,6 +13,7 @@ from videodex.cli.common import ALLOW_MIXED, fail
 from videodex.policy.config import Method
 
 Encoder = common.choice("videodex.policy.encoders.base", "EncoderName")
+ActionPoint = common.choice("videodex.policy.config", "ActionPoint")
 
 
 def train(
@@ -35,6 +36,13 @@ def train(
         Path | None, typer.Option(help="local R3M/ImageNet/MAE file")
     ] = None,
     image_size: Annotated[int, typer.Option(min=8, help="encoder input size, px")] = 96,
+    action_point: Annotated[
+        ActionPoint,
+        typer.Option(
+            help="the hand point whose position the policy predicts: wrist (the paper) or "
+            "grasp (where the closed hand holds an object; converted back to wrist poses)"
+        ),
+    ] = "wrist",
     freeze_encoder: Annotated[
         bool, typer.Option("--freeze-encoder/--train-encoder", help="keep the encoder fixed")
     ] = True,
@@ -76,6 +84,7 @@ def train(
         encoder=str(encoder),
         encoder_weights=str(encoder_weights) if encoder_weights else None,
         image_size=image_size,
+        action_point=str(action_point),
     )
     tcfg = TrainConfig(
         method=method,
