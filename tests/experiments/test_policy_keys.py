@@ -34,7 +34,7 @@ def test_the_action_point_keys_a_policy_only_when_it_is_not_the_wrist():
     from videodex.experiments.recipe import ConfigError, Recipe
     from videodex.experiments.stages import learner_key
 
-    scale = SCALES["demo"]
+    scale = SCALES["full"]  # the paper's protocol acts on the wrist
     wrist = learner_key(scale.resolve(Recipe()))
     assert "action_point" not in wrist  # keys of policies trained before the option stay
     assert learner_key(scale.resolve(Recipe(action_point="wrist"))) == wrist
@@ -43,5 +43,6 @@ def test_the_action_point_keys_a_policy_only_when_it_is_not_the_wrist():
     on_grasp = dataclasses.replace(scale, action_point="grasp")
     assert learner_key(on_grasp.resolve(Recipe())) == grasp  # the scale's default fills in
     assert learner_key(on_grasp.resolve(Recipe(action_point="wrist"))) == wrist
+    assert SCALES["demo"].action_point == "grasp"  # chosen on train objects
     with pytest.raises(ConfigError, match="action_point"):
         Recipe(action_point="palm")

@@ -13,6 +13,11 @@ Rows: VideoDex (camera-anchored human paths), BC-NDP (robot demos only), VideoDe
 object position as an extra input: the bound no image-side fix can pass), and by name (`--row`)
 BC-NDP-Front and VideoDex-Front, the paper's third-person camera. Every cell is a cached stage
 (`cells.evaluate_policy`), so a killed study resumes and tables share what they can.
+
+The report ends with the verdict (`experiments.verdict`): whether VideoDex clears the bar, and if
+not, which diagnostics explain why, from their own numbers. `split="train"` runs the same study on
+train objects (new placements), to choose a setting without looking at the test objects; it
+gives no verdict.
 """
 
 from __future__ import annotations
@@ -66,10 +71,13 @@ EXTRA_ROWS: dict[str, Recipe] = {
     # the human data is the robot camera's
     "VideoDex-Table": Recipe(wrist_anchor=WristAnchor.TABLE),
     "VideoDex-Table-Point": Recipe(wrist_anchor=WristAnchor.TABLE, visual_readout="point"),
-    # the policy predicts the hand's grasp point, not the wrist (`policy.config.ActionPoint`)
+    # the policy predicts the hand's grasp point (the demo scale's choice) or the wrist (the
+    # paper's; `policy.config.ActionPoint`), whatever the scale's default
     "VideoDex-Grasp": Recipe(action_point="grasp"),
     "BC-NDP-Grasp": Recipe(method=Method.BC_NDP, action_point="grasp"),
     "VideoDex-Table-Grasp": Recipe(wrist_anchor=WristAnchor.TABLE, action_point="grasp"),
+    "VideoDex-Wrist": Recipe(action_point="wrist"),
+    "BC-NDP-Wrist": Recipe(method=Method.BC_NDP, action_point="wrist"),
 }
 COUNTS = {"quick": (3, 6), "demo": (10, 25), "full": (10, 25, 50, 125)}
 

@@ -240,6 +240,10 @@ SCALES: dict[str, Scale] = {
         visual_objective=VisualObjective.LOCALISE,
         encoder="tiny",
         freeze_encoder=True,
+        # chosen on train objects (pick and place, 10 and 25 demos, 2 seeds x 50 episodes):
+        # VideoDex 0.52 / BC-NDP 0.455 on the grasp point, 0.462 / 0.460 on the wrist; the wrist
+        # stays as the rows *-Wrist, and the paper's protocol (`full`) keeps it
+        action_point="grasp",
     ),
     "full": Scale(),
 }
