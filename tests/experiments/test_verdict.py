@@ -14,8 +14,10 @@ def _point(row, task, demos, rate):
 
 FIGURES = {
     # pick: the pixel explains 13 % of the spread; place: 60 % (not a reason)
+    # place: its goals follow the pixel (3.3 < 0.8 x 10.6) but sit 15.7 cm off as they stand
     "target": {"pick": {"human_cv": 8.5, "human_spread": 9.8},
-               "place": {"human_cv": 4.0, "human_spread": 10.0}},
+               "place": {"human_cv": 4.0, "human_spread": 10.0, "transfer": 15.7,
+                         "transfer_centred": 3.3, "robot_mean": 10.6}},
     # pick does not cross (9.8 >= 0.8 x 11.1); place does (5.0 < 0.8 x 11.4)
     "cross": {"pick": {"prior": {"transfer": 39.0, "transfer_centred": 9.8, "robot_mean": 11.1}},
               "place": {"prior": {"transfer": 6.0, "transfer_centred": 5.0,
@@ -46,13 +48,14 @@ def test_a_missed_bar_cites_the_diagnostics_that_explain_it():
     assert v["met"] is False
     assert v["tasks"]["pick"]["not_above"] == [10] and v["tasks"]["place"]["excludes_0"] == []
     kinds = [(r["kind"], r["task"]) for r in v["reasons"]]
-    assert kinds == [("target", "pick"), ("cross", "pick"), ("oracle", "pick"),
-                     ("localise", "place")]  # fmt: skip
+    assert kinds == [("target", "pick"), ("offset", "place"), ("cross", "pick"),
+                     ("oracle", "pick"), ("localise", "place")]  # fmt: skip
     assert abs(v["reasons"][0]["explained"] - (1 - 8.5 / 9.8)) < 1e-12
-    assert v["reasons"][2]["gaps"] == [[10, 0.35 - 0.27], [25, 0.61 - 0.45]]
+    assert v["reasons"][3]["gaps"] == [[10, 0.35 - 0.27], [25, 0.61 - 0.45]]
     text = "\n".join(markdown(v))
     assert "**Not met.**" in text and "13 %" in text and "+0.08 at 10, +0.16 at 25" in text
-    assert "pick: above at 25 demos; not above at 10" in text
+    assert "pick: above at 25 demos; not above at 10 demos" in text
+    assert "place: above at 10, 25 demos; not above at no count" in text
 
 
 def test_above_everywhere_without_an_interval_above_zero_is_not_met():

@@ -7,6 +7,8 @@ there says which of the Diagnostics explains why, from their own numbers:
 
 - the *target probe* (perfect perception): how much of the human grasp points' spread the
   object's pixel explains. Little means the human clips do not say where to go;
+- the target probe's *offset*: human goals that follow the pixel as the robot's do, but sit
+  elsewhere on average, give the prior a wrong start that the robot demos must unlearn;
 - the *cross-domain probe*: a human-fitted image-to-goal mapping applied to robot frames, against
   always answering the robot mean. No better means what the prior learned about where to go does
   not cross;
@@ -79,6 +81,19 @@ def explain(
                 f"{t['human_spread']:.1f} cm): the human clips do not say where to go, so no "
                 "prior trained on them can (target probe).",
             })  # fmt: skip
+    for task, t in sorted(figures.get("target", {}).items()):
+        if task not in tasks or "transfer_centred" not in t:
+            continue
+        if t["transfer_centred"] < CROSS_GAIN * t["robot_mean"] <= t["transfer"]:
+            out.append({
+                "kind": "offset", "task": task, "transfer_cm": t["transfer"],
+                "transfer_centred_cm": t["transfer_centred"], "robot_mean_cm": t["robot_mean"],
+                "text": f"{task}: the human goals follow the object's pixel as the robot's do "
+                f"({t['transfer_centred']:.1f} cm once their mean offset is removed, against "
+                f"{t['robot_mean']:.1f} cm for the robot mean) but sit elsewhere on average (the "
+                f"fit as it stands: {t['transfer']:.1f} cm): the prior starts fine-tuning from "
+                "the wrong place, which the robot demos must unlearn (target probe).",
+            })  # fmt: skip
     for task, c in sorted(figures.get("cross", {}).items()):
         p = c.get("prior", c.get("random"))
         if task not in tasks or p is None:
@@ -115,6 +130,10 @@ def explain(
     return out
 
 
+def _counts(counts: list[int]) -> str:
+    return f"{', '.join(map(str, counts))} demos" if counts else "no count"
+
+
 def markdown(v: dict[str, Any], row: str = "VideoDex", baseline: str = "BC-NDP") -> list[str]:
     """The report's Verdict section (empty when the study ran no count up to ABOVE_UP_TO)."""
     if v.get("met") is None:
@@ -128,11 +147,9 @@ def markdown(v: dict[str, Any], row: str = "VideoDex", baseline: str = "BC-NDP")
         "",
     ]
     for task, t in sorted(v["tasks"].items()):
-        above = ", ".join(map(str, t["above"])) or "none"
-        below = ", ".join(map(str, t["not_above"])) or "none"
-        sig = ", ".join(map(str, t["excludes_0"])) or "none"
-        lines.append(f"- {task}: above at {above} demos; not above at {below}; interval above 0 "
-                     f"at {sig}.")  # fmt: skip
+        lines.append(f"- {task}: above at {_counts(t['above'])}; not above at "
+                     f"{_counts(t['not_above'])}; interval above 0 at "
+                     f"{_counts(t['excludes_0'])}.")  # fmt: skip
     lines += ["", f"**{'Met' if v['met'] else 'Not met'}.**", ""]
     if v["met"]:
         return lines
