@@ -46,3 +46,16 @@ def test_the_action_point_keys_a_policy_only_when_it_is_not_the_wrist():
     assert SCALES["demo"].action_point == "grasp"  # chosen on train objects
     with pytest.raises(ConfigError, match="action_point"):
         Recipe(action_point="palm")
+
+
+def test_the_prior_normaliser_keys_only_videodex_and_only_when_it_is_not_the_robots():
+    from videodex.experiments.recipe import Recipe
+    from videodex.experiments.stages import learner_key
+    from videodex.policy.config import Method
+
+    scale = SCALES["full"]
+    base = learner_key(scale.resolve(Recipe()))
+    assert "normalizer" not in base
+    assert learner_key(scale.resolve(Recipe(normalizer="stage"))) == {**base, "normalizer": "stage"}
+    bc = learner_key(scale.resolve(Recipe(method=Method.BC_NDP)))
+    assert learner_key(scale.resolve(Recipe(method=Method.BC_NDP, normalizer="stage"))) == bc

@@ -153,3 +153,29 @@ def test_checkpoint_errors_name_the_file(tmp_path):
     torch.save({"format": "something-else"}, tmp_path / "other.pt")
     with pytest.raises(checkpoint.CheckpointError, match="not a videodex policy"):
         checkpoint.load(tmp_path / "other.pt")
+
+
+def test_stage_normaliser_pretrains_on_the_human_statistics_and_keeps_the_robots(
+    tmp_path, datasets
+):
+    from videodex.data.store import TrajectoryStore
+
+    human, robot = datasets
+    runs = {}
+    for norm in ("robot", "stage"):
+        cfg = _tcfg(normalizer=norm, augment=False)
+        res = train(cfg, PCFG, tmp_path / norm, pretrain=human, finetune=robot, progress=False)
+        runs[norm] = checkpoint.load(res.checkpoint)
+    robot_stats = TrajectoryStore(robot).stats()
+    for blob in runs.values():  # a policy acts in the robot data's numbers either way
+        np.testing.assert_array_equal(blob["stats"].mean, robot_stats.mean)
+    assert not np.allclose(TrajectoryStore(human).stats().mean, robot_stats.mean)
+    a, b = runs["robot"]["model"], runs["stage"]["model"]
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # the prior learned other numbers
+    # one stage (BC-NDP): the same training
+    bc = {}
+    for norm in ("robot", "stage"):
+        cfg = _tcfg(method=Method.BC_NDP, pretrain_steps=0, normalizer=norm, augment=False)
+        bc[norm] = checkpoint.load(train(cfg, PCFG, tmp_path / f"bc-{norm}", finetune=robot,
+                                         progress=False).checkpoint)["model"]  # fmt: skip
+    assert all(torch.equal(bc["robot"][k], bc["stage"][k]) for k in bc["robot"])

@@ -112,6 +112,7 @@ def train_policy(ctx: Context, recipe: Recipe, task: Task, seed: int) -> Path:
     )
     tcfg = TrainConfig(
         method=recipe.method,
+        normalizer=(recipe.normalizer or "robot") if recipe.uses_human else "robot",
         pretrain_steps=scale.pretrain_steps,
         finetune_steps=scale.finetune_steps,
         seed=seed,

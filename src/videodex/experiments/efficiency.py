@@ -78,6 +78,10 @@ EXTRA_ROWS: dict[str, Recipe] = {
     "VideoDex-Table-Grasp": Recipe(wrist_anchor=WristAnchor.TABLE, action_point="grasp"),
     "VideoDex-Wrist": Recipe(action_point="wrist"),
     "BC-NDP-Wrist": Recipe(method=Method.BC_NDP, action_point="wrist"),
+    # the human clips normalised by their own statistics in pretraining, or by the robot's
+    # (`TrainConfig.normalizer`); BC-NDP has no pretraining stage
+    "VideoDex-StageNorm": Recipe(normalizer="stage"),
+    "VideoDex-RobotNorm": Recipe(normalizer="robot"),
 }
 COUNTS = {"quick": (3, 6), "demo": (10, 25), "full": (10, 25, 50, 125)}
 

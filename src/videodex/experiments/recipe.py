@@ -59,6 +59,9 @@ class VisualObjective(enum.StrEnum):
     LOCALISE = "localise"
 
 
+PRIOR_NORMALIZERS = ("robot", "stage")
+
+
 def _action_point(value: str) -> str:
     try:
         return ActionPoint(value).value
@@ -99,6 +102,9 @@ class Recipe:
     # the hand point whose position the policy predicts (`policy.config.ActionPoint`; None: the
     # scale's `action_point`)
     action_point: str | None = None
+    # how the human clips are normalised in pretraining (`TrainConfig.normalizer`: robot, stage;
+    # None: the scale's `normalizer`); a robot-only method has one stage, so it does not matter
+    normalizer: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "wrist_anchor", WristAnchor(self.wrist_anchor))
@@ -127,6 +133,10 @@ class Recipe:
             raise ConfigError(f"demos_per_object must be >= 1, got {self.demos_per_object}")
         if self.action_point is not None:
             object.__setattr__(self, "action_point", _action_point(self.action_point))
+        if self.normalizer not in (None, *PRIOR_NORMALIZERS):
+            raise ConfigError(
+                f"normalizer must be one of {PRIOR_NORMALIZERS}, got {self.normalizer!r}"
+            )
 
     @property
     def uses_human(self) -> bool:
@@ -172,6 +182,7 @@ class Scale:
     # the hand point whose position every policy predicts (`policy.config.ActionPoint`) where
     # a recipe does not name one
     action_point: str = "wrist"
+    normalizer: str = "robot"  # of the human clips in pretraining (`Recipe.normalizer`)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))
@@ -188,6 +199,8 @@ class Scale:
         the demo's CPU budget takes a small encoder, the paper's protocol ResNet-18."""
         if recipe.action_point is None:
             recipe = dataclasses.replace(recipe, action_point=self.action_point)
+        if recipe.normalizer is None:
+            recipe = dataclasses.replace(recipe, normalizer=self.normalizer)
         if recipe.encoder == DEFAULT_ENCODER and self.encoder != DEFAULT_ENCODER:
             return dataclasses.replace(recipe, encoder=self.encoder)
         return recipe

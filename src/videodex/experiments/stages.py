@@ -357,8 +357,10 @@ def learner_key(recipe: Recipe) -> dict[str, Any]:
         d.pop("method")
     if not recipe.uses_human:  # human-data knobs do not matter to robot-only methods
         for k in ("gravity", "human_task", "human_noise", "odometry_scale", "wrist_cutoff_hz",
-                  "wrist_anchor"):  # fmt: skip
+                  "wrist_anchor", "normalizer"):  # fmt: skip
             d.pop(k)
+    if d.get("normalizer") in (None, "robot"):  # the default: keys from before it stay
+        d.pop("normalizer", None)
     if recipe.encoder_init is not EncoderInit.FILE:
         d.pop("encoder_weights")
     if d.get("action_point") in (None, "wrist"):  # the paper's: keys from before it stay

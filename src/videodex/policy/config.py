@@ -115,6 +115,9 @@ class PolicyConfig:
         return WRIST_DIM + self.hand_dim
 
 
+NORMALIZERS = ("robot", "merged", "stage")
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """The policy's training schedule (the hand-retargeting network has its own,
@@ -141,12 +144,15 @@ class TrainConfig:
     smoke: bool = False
     # the action / state normaliser: "robot" (the fine-tuning data's statistics, the same for
     # every method, so VideoDex and BC-NDP are compared on one footing; the pretraining data's
-    # when there is no fine-tuning stage) or "merged" (every stage's data, the old behaviour)
+    # when there is no fine-tuning stage), "merged" (every stage's data, the old behaviour) or
+    # "stage" (each stage's own data: the prior learns the human paths about their own mean and
+    # spread, and fine-tuning starts from the robot's; the saved normaliser is still the robot
+    # data's, so a policy acts in the same numbers as with "robot")
     normalizer: str = "robot"
 
     def __post_init__(self) -> None:
-        if self.normalizer not in ("robot", "merged"):
-            raise ConfigError(f"normalizer must be 'robot' or 'merged', got {self.normalizer!r}")
+        if self.normalizer not in NORMALIZERS:
+            raise ConfigError(f"normalizer must be one of {NORMALIZERS}, got {self.normalizer!r}")
         object.__setattr__(self, "method", Method(self.method))
         object.__setattr__(self, "device", Device(self.device))
         for name in ("pretrain_steps", "finetune_steps", "aug_views"):

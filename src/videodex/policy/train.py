@@ -73,6 +73,7 @@ class _Data:
 
     stages: list[tuple[str, TrajectoryStore, int]]  # (stage name, store, steps), in run order
     stats: NormStats  # the normaliser saved in every checkpoint
+    stage_stats: list[NormStats]  # the one each stage trains in (`TrainConfig.normalizer`)
     embodiment: Embodiment
     datasets: dict[str, dict[str, str]]  # stage name -> path and fingerprint (for resuming)
     tasks: list[str]  # what the final stage learned
@@ -236,11 +237,16 @@ def _open_data(
     point = policy_cfg.action_point.offset(embodiment)
     if train_cfg.normalizer == "merged":
         stats = merge_stats([store_stats(s, point) for s in stores])
+        per_stage = [stats] * len(stores)
+    elif train_cfg.normalizer == "stage":  # each stage its own; the policy keeps the last's
+        per_stage = [store_stats(s, point) for s in stores]
+        stats = per_stage[-1]
     else:  # one normaliser for every method: the robot (fine-tuning) data alone
         stats = store_stats(stages[-1][1], point)
+        per_stage = [stats] * len(stores)
     datasets = {n: {"path": str(s.root), "fingerprint": s.fingerprint()} for n, s, _ in stages}
     tasks = sorted(set(stages[-1][1].column("task")))
-    return _Data(stages, stats, embodiment, datasets, tasks)
+    return _Data(stages, stats, per_stage, embodiment, datasets, tasks)
 
 
 def _build_model(
@@ -287,7 +293,8 @@ def _load_stages(
 ) -> list[StageData]:
     """The stages' normalised tensors; with a frozen encoder, its features of every image (and
     of `aug_views` augmented views) cached under `out/features`."""
-    stages = [load_stage(n, s, data.stats) for n, s, _ in data.stages]
+    stages = [load_stage(n, s, st) for (n, s, _), st in zip(data.stages, data.stage_stats,
+                                                             strict=True)]  # fmt: skip
     if train_cfg.freeze_encoder:
         views = train_cfg.aug_views if train_cfg.augment else 0
         for st, (_, s, _) in zip(stages, data.stages, strict=True):
