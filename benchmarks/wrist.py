@@ -5,10 +5,11 @@ Prints one JSON line with:
              21 keypoints; target <= 2 deg, <= 1 cm), ms per frame
   odometry   absolute trajectory error after similarity alignment as % of the path length
              (rendered textured room, 640x360; target <= 2 %), frames/s on one core (target
-             >= 60), tracked fraction - for the current settings ("after") and the settings
-             before the speed work (`OdometryConfig.before_speedup()`: 500 tracks, 21 px LK
-             window, every track forward-backward checked), run alternately on the same clips
-             (best of --repeats CPU times per clip)
+             >= 60; BLAS on one thread, as in the pipeline), tracked fraction - for the current
+             settings ("after") and the settings before the speed work
+             (`OdometryConfig.before_speedup()`: 500 tracks, 21 px LK window, every track
+             forward-backward checked), run alternately on the same clips (best of --repeats
+             CPU times per clip)
   reloc      relocalisation after a run of blank frames: lost / relocalised frame ranges,
              ATE over all tracked frames (one similarity for both sides of the gap)
   surface    surface-gravity error in deg from a rendered depth map with 1 % depth noise
@@ -41,6 +42,7 @@ import time
 
 import cv2
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from videodex.geometry import so3
 from videodex.geometry.bundle import absolute_trajectory_error, umeyama
@@ -105,6 +107,7 @@ def bench_odometry(rng: np.random.Generator, n_clips: int, n_frames: int, repeat
     cam = gopro_default(640, 360)
     configs = {"before": OdometryConfig.before_speedup(), "after": OdometryConfig()}
     out = {k: {"ate": [], "fps": [], "tracked": []} for k in configs}
+    blas = threadpool_limits(1)  # one BLAS thread, as `pipeline_clip` runs the odometry
     for _ in range(n_clips):
         planes = textured_room(rng)
         poses = smooth_poses(
@@ -125,6 +128,7 @@ def bench_odometry(rng: np.random.Generator, n_clips: int, n_frames: int, repeat
                     out[name]["ate"].append(ate[1] * 100)
         for name in configs:
             out[name]["fps"].append(n_frames / best[name])
+    blas.restore_original_limits()
     return {
         name: {
             "ate_pct_path_mean": round(float(np.mean(v["ate"])), 3),

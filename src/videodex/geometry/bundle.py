@@ -10,7 +10,7 @@ import dataclasses
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import csr_matrix, lil_matrix
 
 from videodex.geometry.errors import DegenerateInputError, ShapeError
 from videodex.geometry.intrinsics import Intrinsics
@@ -164,13 +164,18 @@ def absolute_trajectory_error(est: np.ndarray, truth: np.ndarray) -> tuple[float
     return rms, rms / path if path > 0 else np.inf
 
 
-def _accumulate(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
-    """Sum values (O, ...) into n bins by index (O,) (np.add.at, but with bincount: fast)."""
-    flat = values.reshape(len(values), -1)
-    out = np.empty((n, flat.shape[1]))
-    for k in range(flat.shape[1]):
-        out[:, k] = np.bincount(index, weights=flat[:, k], minlength=n)
-    return out.reshape((n, *values.shape[1:]))
+class _Stacker:
+    """Sums per-observation rows (O, k) into bins (n, k) by a fixed index (O,): one sparse
+    product for all k columns (a bincount per column costs a numpy call each)."""
+
+    def __init__(self, index: np.ndarray, n: int) -> None:
+        o = len(index)
+        self.n = n
+        self.A = csr_matrix((np.ones(o), (index, np.arange(o))), shape=(n, o))
+
+    def __call__(self, values: np.ndarray) -> np.ndarray:
+        flat = values.reshape(len(values), -1)
+        return np.asarray(self.A @ flat).reshape((self.n, *values.shape[1:]))
 
 
 def _inv3(A: np.ndarray) -> np.ndarray:
@@ -187,30 +192,54 @@ def _inv3(A: np.ndarray) -> np.ndarray:
     return co / det[:, None, None]
 
 
-def _jtj(wJ: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """Per-observation wJ^T J for (O, 2, a) and (O, 2, b) -> (O, a, b) (2 rows: unrolled)."""
-    return wJ[:, 0, :, None] * J[:, 0, None, :] + wJ[:, 1, :, None] * J[:, 1, None, :]
+def _outer_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per observation a_u b_u^T + a_v b_v^T for rows a (2, O, i), b (2, O, j) -> (O, i * j)
+    (a loop over the j columns: numpy broadcasts (O, i, 1) * (O, 1, j) slowly)."""
+    out = np.empty((a.shape[1], a.shape[2], b.shape[2]))
+    for k in range(b.shape[2]):
+        out[:, :, k] = a[0] * b[0, :, k, None] + a[1] * b[1, :, k, None]
+    return out.reshape(a.shape[1], -1)
 
 
-def _jacobians(poses, points, cam, pt, intrinsics):
-    """Residual Jacobians per observation: d r / d (left rotation increment, t) (O, 2, 6) and
-    d r / d X (O, 2, 3), plus the camera-frame points (O, 3)."""
-    R = exp_so3(poses[:, :3])
-    RX = np.matmul(R[cam], points[pt][:, :, None])[:, :, 0]
-    pc = RX + poses[cam, 3:]
-    z = np.maximum(pc[:, 2], 1e-6)
-    fx, fy = intrinsics.fx, intrinsics.fy
-    Jp = np.zeros((len(cam), 2, 3))
-    Jp[:, 0, 0] = fx / z
-    Jp[:, 0, 2] = -fx * pc[:, 0] / z**2
-    Jp[:, 1, 1] = fy / z
-    Jp[:, 1, 2] = -fy * pc[:, 1] / z**2
-    skew = np.zeros((len(cam), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2] = -RX[:, 2], RX[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = RX[:, 2], -RX[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = -RX[:, 1], RX[:, 0]
-    Jc = np.concatenate([Jp @ -skew, Jp], axis=2)
-    Jl = Jp @ R[cam]
+def _camera_points(R: np.ndarray, t: np.ndarray, X: np.ndarray, bounds: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """R_c X (O, 3) and the camera-frame points R_c X + t_c (O, 3) of observations sorted by
+    camera (camera c's are X[bounds[c]:bounds[c + 1]], (O, 3) the observed points), for poses
+    R (C, 3, 3), t (C, 3): one small product per camera."""
+    RX, pc = np.empty_like(X), np.empty_like(X)
+    for c in range(len(R)):
+        sl = slice(bounds[c], bounds[c + 1])
+        RX[sl] = X[sl] @ R[c].T
+        pc[sl] = RX[sl] + t[c]
+    return RX, pc
+
+
+def _project(pc: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (O, 2) of camera-frame points pc (O, 3) and 1 / z (O,) (z clamped at 1e-6, as
+    `reprojection_residuals`)."""
+    iz = 1.0 / np.maximum(pc[:, 2], 1e-6)
+    uv = pc[:, :2] * iz[:, None] * [intrinsics.fx, intrinsics.fy] + [intrinsics.cx, intrinsics.cy]
+    return uv, iz
+
+
+def _jacobians(R, RX, pc, iz, cam, intrinsics):
+    """Residual Jacobian rows per observation, u and v stacked first: d r / d (left rotation
+    increment, t) (2, O, 6) and d r / d X (2, O, 3), from the poses' R (C, 3, 3), R X and the
+    camera-frame points pc (O, 3) with their 1 / z (O,) - the product of d(pixel)/d(pc) and
+    d(pc)/d(.) written out (pc = R X + t; a left increment w moves pc by w x R X)."""
+    a, c = intrinsics.fx * iz, intrinsics.fy * iz  # d u / d x, d v / d y
+    b, d = -a * pc[:, 0] * iz, -c * pc[:, 1] * iz  # d u / d z, d v / d z
+    q1, q2, q3 = RX[:, 0], RX[:, 1], RX[:, 2]
+    zero = np.zeros_like(a)
+    Jc = np.stack(
+        [
+            np.stack([b * q2, a * q3 - b * q1, -a * q2, a, zero, b], axis=1),
+            np.stack([d * q2 - c * q3, -d * q1, c * q1, zero, c, d], axis=1),
+        ]
+    )
+    Rc = R[cam]
+    Jl = np.stack([a[:, None] * Rc[:, 0] + b[:, None] * Rc[:, 2],
+                   c[:, None] * Rc[:, 1] + d[:, None] * Rc[:, 2]])  # fmt: skip
     return Jc, Jl
 
 
@@ -233,37 +262,50 @@ def bundle_adjust_schur(
     slot = -np.ones(len(poses), dtype=int)
     slot[free] = np.arange(len(free))
     nf, n_pts = len(free), len(points)
+    order = np.argsort(cam, kind="stable")  # observations grouped by camera
+    cam, pt, uv = cam[order], pt[order], uv[order]
+    bounds = np.searchsorted(cam, np.arange(len(poses) + 1))
+    has = slot[cam] >= 0  # observations by a free pose
+    s, j = slot[cam[has]], pt[has]
+    by_point = _Stacker(pt, n_pts)  # the normal equations' sums, fixed structure
+    by_pair = _Stacker(s * n_pts + j, nf * n_pts)
+    eye3, eye6 = np.eye(3), np.eye(6)
 
     def robust_cost(p, X):
-        r = reprojection_residuals(p, X, cam, pt, uv, intrinsics)
-        e = np.linalg.norm(r, axis=1)
+        R = exp_so3(p[:, :3])
+        RX, pc = _camera_points(R, p[:, 3:], X[pt], bounds)
+        proj, iz = _project(pc, intrinsics)
+        r = proj - uv
+        e = np.sqrt(np.sum(r * r, axis=1))
         cost = np.where(e <= huber_px, 0.5 * e**2, huber_px * (e - 0.5 * huber_px))
-        return r, e, float(cost.sum())
+        return r, e, float(cost.sum()), (R, RX, pc, iz)
 
-    r, e, cost = robust_cost(poses, points)
+    r, e, cost, lin = robust_cost(poses, points)
     lam = 1e-3
     for _ in range(iterations):
         w = np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12))
-        Jc, Jl = _jacobians(poses, points, cam, pt, intrinsics)
-        wJl = Jl * w[:, None, None]
-        Hll = _accumulate(pt, _jtj(wJl, Jl), n_pts)
-        gl = _accumulate(pt, np.sum(wJl * r[:, :, None], axis=1), n_pts)
-        has = slot[cam] >= 0
-        s, j = slot[cam[has]], pt[has]
-        wJc = Jc[has] * w[has, None, None]
-        Hpp = _accumulate(s, _jtj(wJc, Jc[has]), nf)
-        gp = _accumulate(s, np.sum(wJc * r[has][:, :, None], axis=1), nf)
-        E = _accumulate(s * n_pts + j, _jtj(wJc, Jl[has]), nf * n_pts)
+        Jc, Jl = _jacobians(*lin, cam, intrinsics)
+        wJl = Jl * w[:, None]
+        gl_rows = wJl[0] * r[:, :1] + wJl[1] * r[:, 1:]
+        ll = by_point(np.concatenate([_outer_sum(wJl, Jl), gl_rows], axis=1))
+        Hll, gl = ll[:, :9].reshape(-1, 3, 3), ll[:, 9:]
+        Hpp, gp = np.empty((nf, 6, 6)), np.empty((nf, 6))
+        for k, c in enumerate(free):  # per pose: (2 n, 6) rows, one product
+            sl = slice(bounds[c], bounds[c + 1])
+            A = Jc[:, sl].reshape(-1, 6)
+            wA = A * np.tile(w[sl], 2)[:, None]
+            Hpp[k], gp[k] = A.T @ wA, wA.T @ r[sl].T.reshape(-1)
+        E = by_pair(_outer_sum(Jc[:, has] * w[has][:, None], Jl[:, has]))  # (nf P, 18): blocks
         Er = E.reshape(nf, n_pts, 6, 3).transpose(0, 2, 1, 3).reshape(6 * nf, 3 * n_pts)
+        Ep = E.reshape(nf, n_pts, 6, 3).transpose(1, 0, 2, 3).reshape(n_pts, 6 * nf, 3)
+        Hll_diag = np.einsum("pii->pi", Hll)[:, :, None] * eye3
+        Hpp_diag = np.einsum("cii->ci", Hpp)[:, :, None] * eye6
         improved = False
         for _try in range(6):
-            Hll_d = Hll + lam * np.einsum("pii->pi", Hll)[:, :, None] * np.eye(3) + 1e-9 * np.eye(3)
-            Hinv = _inv3(Hll_d)
+            Hinv = _inv3(Hll + lam * Hll_diag + 1e-9 * eye3)
             # E H^-1 as a (6 nf, 3 P) matrix: block-diagonal H^-1 applied per point
-            Er3 = Er.reshape(6 * nf, n_pts, 3)
-            EHr = sum(Er3[:, :, d, None] * Hinv[None, :, d, :] for d in range(3))
-            EHr = EHr.reshape(6 * nf, 3 * n_pts)
-            Hpp_d = Hpp + lam * np.einsum("cii->ci", Hpp)[:, :, None] * np.eye(6) + 1e-9 * np.eye(6)
+            EHr = np.matmul(Ep, Hinv).transpose(1, 0, 2).reshape(6 * nf, 3 * n_pts)
+            Hpp_d = Hpp + lam * Hpp_diag + 1e-9 * eye6
             S = -(EHr @ Er.T)
             for c in range(nf):
                 S[6 * c : 6 * c + 6, 6 * c : 6 * c + 6] += Hpp_d[c]
@@ -274,17 +316,17 @@ def bundle_adjust_schur(
                 lam *= 10
                 continue
             back = gl + (Er.T @ dp).reshape(n_pts, 3)
-            dl = -np.sum(Hinv * back[:, None, :], axis=2)
+            dl = -np.matmul(Hinv, back[:, :, None])[:, :, 0]
             dp = dp.reshape(nf, 6)
             new_poses = poses.copy()
             if nf:
-                Rn = exp_so3(dp[:, :3]) @ exp_so3(poses[free, :3])
+                Rn = exp_so3(dp[:, :3]) @ lin[0][free]
                 new_poses[free, :3] = log_so3(Rn)
                 new_poses[free, 3:] += dp[:, 3:]
             new_points = points + dl
-            r2, e2, cost2 = robust_cost(new_poses, new_points)
+            r2, e2, cost2, lin2 = robust_cost(new_poses, new_points)
             if cost2 < cost:
-                poses, points, r, e, cost = new_poses, new_points, r2, e2, cost2
+                poses, points, r, e, cost, lin = new_poses, new_points, r2, e2, cost2, lin2
                 lam = max(lam / 3, 1e-7)
                 improved = True
                 break

@@ -18,10 +18,13 @@ A loss that outlasts `max_lost_frames` (no relocalisation) or `reloc_max_frames`
 the track. Lost runs and relocalisations are reported (`OdometryResult.lost_ranges`,
 `relocalised`).
 
-Speed (one core, 640x360): the flow is the main cost, so tracks are few (300) with a 15 px
-window, and only tracks without a map point are forward-backward checked (mapped ones are
-checked by the PnP RANSAC); new points are triangulated for all waiting tracks at once (one
-batched DLT).
+Speed (one core, 640x360): the flow is the main cost (about half), so tracks are few (300)
+with a 15 px window, and only tracks without a map point are forward-backward checked (mapped
+ones are checked by the PnP RANSAC); corners are detected only when the tracks run low; new
+points are triangulated for all waiting tracks at once (one batched DLT); the bundle
+adjustment works on a sliding window of keyframes with an iteration cap (`ba_window`,
+`ba_iterations`). A smaller window is faster (11 px: the flow about half the cost) at a small
+price in robustness; `benchmarks/pipeline.py` measures both.
 """
 
 from __future__ import annotations
@@ -33,18 +36,18 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
+from videodex.geometry.bundle import pose_vec_to_T_wc
 from videodex.geometry.errors import ShapeError
 from videodex.geometry.intrinsics import Intrinsics
 from videodex.geometry.odometry_map import (
     Keyframe,
     PointMap,
     Rt_to_vec,
-    camera_centre,
     local_bundle_adjust,
     triangulate,
     vec_to_Rt,
 )
-from videodex.geometry.so3 import exp_so3, project_to_so3
+from videodex.geometry.so3 import project_to_so3
 
 
 class FlowCheck(enum.StrEnum):
@@ -159,8 +162,12 @@ def hand_exclusion_mask(
     if len(kp) >= 3:
         hull = cv2.convexHull(np.round(kp).astype(np.int32))
         cv2.fillConvexPoly(mask, hull, 0)
-        if margin_px > 0:
-            mask = cv2.erode(mask, np.ones((2 * margin_px + 1,) * 2, np.uint8))
+        if margin_px > 0:  # erode only the hull's box (grown by the margin): the rest is 255
+            x0, y0 = np.maximum(hull.reshape(-1, 2).min(0) - margin_px, 0)
+            x1, y1 = np.maximum(hull.reshape(-1, 2).max(0) + margin_px + 1, 0)
+            roi = mask[y0:y1, x0:x1]
+            if roi.size:
+                roi[:] = cv2.erode(roi, np.ones((2 * margin_px + 1,) * 2, np.uint8))
     return mask
 
 
@@ -221,8 +228,9 @@ class MonocularOdometry:
         self.tid = np.zeros(0, int)  # their track ids
         self.pid = np.zeros(0, int)  # their map points (-1: none yet)
         self.next_tid = 0
-        self.birth: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # track -> (T_cw, uv) at birth
-        self.ref_uv: dict[int, np.ndarray] = {}  # track -> uv in frame 0 (before the map)
+        self.birth_uv = np.zeros((0, 2))  # per track: its position in the view it was born in
+        self.birth_view = np.zeros(0, int)  # per track: that view, an index into `views`
+        self.views: list[tuple[np.ndarray, np.ndarray]] = []  # (R, t) of T_cw of those views
         self.pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # (frame, uv, tid) pre-map
         self.lost_run = 0
         self.lost_at: int | None = None
@@ -232,13 +240,35 @@ class MonocularOdometry:
         self.relocalised: list[int] = []
         self._orb = None
         self.frame0: np.ndarray | None = None
+        self._rt: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # see `_Rt`
 
     # --- low level ---------------------------------------------------------------------
+    def _Rt(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) of a T_cw 6-vector, remembered for the last few pose arrays (by identity: a
+        pose array is never changed in place, only replaced), as the same poses come back."""
+        hit = self._rt.get(id(pose))
+        if hit is None or hit[0] is not pose:
+            hit = (pose, *vec_to_Rt(pose))
+            self._rt[id(pose)] = hit
+            if len(self._rt) > 8:
+                del self._rt[next(iter(self._rt))]
+        return hit[1], hit[2]
+
     def _record(self, pose, status: str, n_in: int, err: float) -> None:
         self.poses.append(pose)
         self.status.append(status)
         self.inliers.append(n_in)
         self.reproj.append(err)
+
+    def _add_tracks(self, uv: np.ndarray, pid: np.ndarray, pose: np.ndarray) -> None:
+        """Start tracks at pixels uv (N, 2) with map points pid (N,) (-1: none), born at pose."""
+        self.views.append(self._Rt(pose))
+        self.uv = np.concatenate([self.uv, uv])
+        self.tid = np.concatenate([self.tid, np.arange(self.next_tid, self.next_tid + len(uv))])
+        self.pid = np.concatenate([self.pid, pid])
+        self.birth_uv = np.concatenate([self.birth_uv, uv])
+        self.birth_view = np.concatenate([self.birth_view, np.full(len(uv), len(self.views) - 1)])
+        self.next_tid += len(uv)
 
     def _detect(self, gray: np.ndarray, mask: np.ndarray | None, pose: np.ndarray) -> None:
         """Top up the tracks with new corners away from the existing ones, born at `pose`."""
@@ -254,13 +284,7 @@ class MonocularOdometry:
         if c is None:
             return
         c = c.reshape(-1, 2).astype(np.float64)
-        ids = np.arange(self.next_tid, self.next_tid + len(c))
-        self.next_tid += len(c)
-        for t, uv in zip(ids, c, strict=True):
-            self.birth[int(t)] = (pose, uv)
-        self.uv = np.concatenate([self.uv, c])
-        self.tid = np.concatenate([self.tid, ids])
-        self.pid = np.concatenate([self.pid, -np.ones(len(c), int)])
+        self._add_tracks(c, -np.ones(len(c), int), pose)
 
     def _flow(self, gray: np.ndarray, mask: np.ndarray | None) -> None:
         """Follow the tracks into `gray` (LK, forward-backward checked per `flow_check`); drop
@@ -286,15 +310,18 @@ class MonocularOdometry:
                 np.clip(p1[:, 1].astype(int), 0, h - 1),
             )
             ok &= mask[yi, xi] > 0
-        self.uv, self.tid, self.pid = p1[ok], self.tid[ok], self.pid[ok]
+        self.uv = p1
+        self._keep(ok)
 
     def _keep(self, keep: np.ndarray) -> None:
+        """Keep the tracks where keep (N,) bool is True."""
         self.uv, self.tid, self.pid = self.uv[keep], self.tid[keep], self.pid[keep]
+        self.birth_uv, self.birth_view = self.birth_uv[keep], self.birth_view[keep]
 
     # --- initialisation ----------------------------------------------------------------
     def _try_initialise(self, idx: int) -> None:
-        known = np.array([t in self.ref_uv for t in self.tid], dtype=bool)
-        a = np.array([self.ref_uv[t] for t in self.tid[known]]).reshape(-1, 2)
+        known = self.birth_view == 0  # tracks from frame 0 (the first view), their uv there
+        a = self.birth_uv[known]
         b = self.uv[known]
         if len(a) < self.cfg.init_min_points:
             self._record(None, "lost", len(a), np.nan)
@@ -379,7 +406,7 @@ class MonocularOdometry:
         inl = inl.reshape(-1)
         rvec, tvec = cv2.solvePnPRefineLM(X[inl], uv[inl], self.K, None, rvec, tvec)
         pose = np.concatenate([rvec.reshape(3), tvec.reshape(3)])
-        R, t = vec_to_Rt(pose)
+        R, t = self._Rt(pose)
         pc = X[inl] @ R.T + t
         proj = pc[:, :2] / pc[:, 2:] * [self.K[0, 0], self.K[1, 1]] + [self.K[0, 2], self.K[1, 2]]
         err = float(np.sqrt(np.mean(np.sum((proj - uv[inl]) ** 2, axis=1))))
@@ -390,14 +417,18 @@ class MonocularOdometry:
     def _predict(self) -> np.ndarray | None:
         """Constant-velocity guess of this frame's T_cw from the last two tracked frames (the
         last pose alone when they are not consecutive, e.g. after a loss)."""
-        known = [i for i, (p, s) in enumerate(zip(self.poses, self.status, strict=True))
-                 if p is not None and s in ("tracked", "relocalised")][-2:]  # fmt: skip
+        known: list[int] = []  # the last two such frames, oldest first (scanned from the end)
+        for i in range(len(self.poses) - 1, -1, -1):
+            if self.poses[i] is not None and self.status[i] in ("tracked", "relocalised"):
+                known.insert(0, i)
+                if len(known) == 2 or i != len(self.poses) - 1:
+                    break  # a last one that is not the previous frame is used alone
         if not known:
             return None
         if len(known) < 2 or known[1] - known[0] != 1 or known[1] != len(self.poses) - 1:
             return self.poses[known[-1]]
-        R1, t1 = vec_to_Rt(self.poses[known[1]])
-        R0, t0 = vec_to_Rt(self.poses[known[0]])
+        R1, t1 = self._Rt(self.poses[known[1]])
+        R0, t0 = self._Rt(self.poses[known[0]])
         dR = R1 @ R0.T  # constant velocity: T_next = (T_1 T_0^-1) T_1
         return Rt_to_vec(dR @ R1, dR @ t1 + t1 - dR @ t0)
 
@@ -407,12 +438,11 @@ class MonocularOdometry:
         rows = np.flatnonzero(self.pid < 0)
         if len(rows) == 0:
             return
-        births = [self.birth[int(t)] for t in self.tid[rows]]
-        bposes, inverse = np.unique(np.stack([b[0] for b in births]), axis=0, return_inverse=True)
-        Rb = exp_so3(bposes[:, :3])
+        views, inverse = np.unique(self.birth_view[rows], return_inverse=True)
+        Ra = np.stack([self.views[v][0] for v in views])[inverse]
+        ta = np.stack([self.views[v][1] for v in views])[inverse]
         X, ok = triangulate_batch(
-            Rb[inverse.reshape(-1)], bposes[inverse.reshape(-1), 3:],
-            *vec_to_Rt(pose), np.stack([b[1] for b in births]), self.uv[rows], self.cam,
+            Ra, ta, *self._Rt(pose), self.birth_uv[rows], self.uv[rows], self.cam,
             self.cfg.min_triangulation_deg, self.cfg.max_reproj_px,
         )  # fmt: skip
         if not ok.any():
@@ -515,11 +545,8 @@ class MonocularOdometry:
         pc = self.points.xyz[pid] @ R.T + t
         proj = pc[:, :2] / pc[:, 2:] * [self.K[0, 0], self.K[1, 1]] + [self.K[0, 2], self.K[1, 2]]
         err = float(np.sqrt(np.mean(np.sum((proj - px) ** 2, axis=1))))
-        ids = np.arange(self.next_tid, self.next_tid + len(px))
-        self.next_tid += len(px)
-        for t_, p_ in zip(ids, px, strict=True):
-            self.birth[int(t_)] = (pose, p_)
-        self.uv, self.tid, self.pid = px.copy(), ids, pid.copy()
+        self._keep(np.zeros(len(self.uv), bool))
+        self._add_tracks(px.copy(), pid.copy(), pose)
         self.lost_run = 0
         self.relocalised.append(idx)
         self._record(pose, "relocalised", len(px), err)
@@ -538,7 +565,6 @@ class MonocularOdometry:
             return "not-run"
         if self.prev is None:
             self._detect(gray, mask, Rt_to_vec(np.eye(3), np.zeros(3)))
-            self.ref_uv = {int(t): uv for t, uv in zip(self.tid, self.uv, strict=True)}
             self._record(Rt_to_vec(np.eye(3), np.zeros(3)), "tracked", len(self.uv), 0.0)
             self.prev = self.frame0 = gray
             return "tracked"
@@ -586,10 +612,9 @@ class MonocularOdometry:
         for kf in self.keyframes:
             poses[kf.frame] = kf.pose
         T = np.full((len(poses), 4, 4), np.nan)
-        for i, p in enumerate(poses):
-            if p is not None:
-                R, _ = vec_to_Rt(p)
-                T[i, :3, :3], T[i, :3, 3], T[i, 3] = R.T, camera_centre(p), [0, 0, 0, 1]
+        have = [i for i, p in enumerate(poses) if p is not None]
+        if have:  # T_c1_ct = T_cw^-1, all frames at once
+            T[have] = pose_vec_to_T_wc(np.stack([poses[i] for i in have]))
         tracked = np.array([p is not None and s in ("tracked", "rotation-only", "relocalised")
                             for p, s in zip(poses, self.status, strict=True)], dtype=bool)  # fmt: skip
         lost = np.array([s == "lost" for s in self.status] + [False])
