@@ -2,8 +2,10 @@
 path) and with the encoder in the loop (augmentations + encoder forward/backward), at 96 and
 224 px, and the cached-feature steps/s against the memory roofline.
 
-Usage: python benchmarks/train.py [--quick] [--roofline] [--rounds R]
-(--roofline: the roofline part only). Prints a readable roofline table, then one JSON line.
+Usage: python benchmarks/train.py [--quick] [--roofline] [--rounds R] [--profile]
+(--roofline: the roofline part only; --profile: add where a step's time goes, by torch.profiler:
+matmuls, fused Adam, other ops, time outside ops). Prints a readable roofline table, then one
+JSON line.
 
 Roofline model (cached features, fused Adam, float32 = 4 B). Per optimiser step, with P the
 trainable weights and A the bytes of every tensor the forward pass writes (op outputs that are
@@ -23,7 +25,12 @@ tenants. Bandwidth: STREAM triad ``a = b + s c`` on three 64 MiB float32 arrays 
 element), on the training threads. bound = bandwidth / bytes per step (steps/s at the memory
 limit); ratio = bound / measured steps/s (1.0 = at the roofline). For context, the compute
 bound: matmul FLOPs per step (torch's FlopCounterMode, forward + backward) over the rate of a
-cache-resident 512^3 float32 GEMM on the same threads. Bandwidth, GEMM rate and every variant's
+cache-resident 512^3 GEMM on the same threads (float32; bf16 for the bf16 variants, an upper
+bound for them since their DMP matmuls stay float32). The roofline of a step is the lower of
+the two ceilings: no step moves its bytes faster than the triad nor does its matmul FLOPs
+faster than the GEMM, so roof = min(bound, compute) steps/s, and roof ratio = roof / measured
+steps/s is how far training is from what either ceiling allows (a step that is compute bound
+cannot reach the memory bound). Bandwidth, GEMM rate and every variant's
 steps/s are measured in the same rounds, interleaved, and reported as medians over rounds (the
 ratio as the median of per-round ratios), so a shared machine slows bound and training alike.
 Variants: N = 300 and N = 30 basis functions; the paper's head (the default) and the opt-in
@@ -115,6 +122,7 @@ class _WrittenBytes(TorchDispatchMode):
 def traffic(forward: Callable[[], torch.Tensor], head: torch.nn.Module) -> dict[str, float]:
     """Bytes per step by the counting model of the module docstring, and matmul FLOPs."""
     params = sum(p.numel() for p in head.parameters() if p.requires_grad)
+    forward()  # builds the cached DMP operators, which are not per-step traffic
     with _WrittenBytes() as counter:
         forward()
     flops = FlopCounterMode(display=False)
@@ -194,6 +202,9 @@ def roofline(rounds: int, steps: int) -> dict:
             "bound_steps_per_s": round(med(bound), 1),
             "ratio": round(med(bd / s for bd, s in zip(bound, sps[k], strict=True)), 2),
             "compute_bound_steps_per_s": round(med(p / gf for p in rate), 1),
+            "roof_ratio": round(
+                med(min(bd, p / gf) / s for bd, p, s in zip(bound, rate, sps[k], strict=True)), 2
+            ),
         }
     return out
 
@@ -205,18 +216,20 @@ def print_table(r: dict) -> None:
         f"{r['gemm512_bf16_gflops']}); medians of {r['rounds']} interleaved rounds (shared "
         f"machine, 1-min load {r['loadavg_1min']})"
     )
-    cols = ("variant", "params", "MB/step", "GFLOP", "steps/s", "best", "bound", "ratio", "compute")
-    print("{:<19}{:>10}{:>9}{:>8}{:>9}{:>8}{:>8}{:>7}{:>9}".format(*cols))
+    cols = ("variant", "params", "MB/step", "GFLOP", "steps/s", "best", "bound", "ratio", "compute",
+            "roof ratio")  # fmt: skip
+    print("{:<19}{:>10}{:>9}{:>8}{:>9}{:>8}{:>8}{:>7}{:>9}{:>11}".format(*cols))
     for k, v in r.items():
         if isinstance(v, dict):
             print(
                 f"{k:<19}{v['params']:>10}{v['mb_per_step']:>9}{v['gflop_per_step']:>8}"
                 f"{v['steps_per_s']:>9}{v['steps_per_s_best']:>8}{v['bound_steps_per_s']:>8}"
-                f"{v['ratio']:>7}{v['compute_bound_steps_per_s']:>9}"
+                f"{v['ratio']:>7}{v['compute_bound_steps_per_s']:>9}{v['roof_ratio']:>11}"
             )
     print(
         "bound: steps/s at the triad bandwidth; ratio: bound / steps/s; best: the fastest "
-        "round; compute: steps/s at the 512^3 GEMM rate"
+        "round; compute: steps/s at the 512^3 GEMM rate; roof ratio: min(bound, compute) / "
+        "steps/s (the roofline with both ceilings)"
     )
 
 

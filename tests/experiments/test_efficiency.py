@@ -8,6 +8,7 @@ import pytest
 
 from videodex.experiments.efficiency import (
     Point,
+    baseline_of,
     differences,
     markdown,
     paired_difference,
@@ -58,23 +59,41 @@ def test_report_names_every_point_and_difference():
            "points": [p.to_dict() for p in pts], "differences": differences(pts), "wall_s": 1.0}  # fmt: skip
     text = "\n".join(markdown(res))
     assert "0.67 [" in text and "0.33 [" in text and "failed" in text
-    assert "| VideoDex | pick | 10 | +0.333 |" in text
+    assert "| VideoDex | BC-NDP | pick | 10 | +0.333 |" in text
     assert "boom" in text
 
 
 @pytest.mark.slow
 def test_quick_study_end_to_end_and_resumes(tmp_path):
+    # the demo scale's localising visual prior (the quick scale's own is time-contrastive)
     scale = dataclasses.replace(SCALES["quick"], workers=1, robot_demos=4, eval_episodes=2,
-                                human_clips=4)  # fmt: skip
+                                human_clips=4, visual_objective="localise",
+                                workspace_frames=6)  # fmt: skip
     kw = dict(cache_root=tmp_path / "cache", tasks=("pick",), counts=(2,))
     res = run_efficiency(tmp_path / "eff", scale, "quick", **kw)
     assert {p["row"] for p in res["points"]} == {"VideoDex", "BC-NDP", "VideoDex-PaperFit"}
     assert all(p["n"] == 2 and p["error"] is None for p in res["points"])
     assert {d["row"] for d in res["differences"]} == {"VideoDex", "VideoDex-PaperFit"}
     assert (tmp_path / "eff" / "efficiency.png").stat().st_size > 0
-    assert json.loads((tmp_path / "eff" / "results.json").read_text())["points"]
+    report = (tmp_path / "eff" / "report.md").read_text()
+    assert "## Diagnostics" in report and "human fit on robot" in report  # the transfer probe
+    prior = json.loads(next((tmp_path / "cache" / "visual-prior").glob("*/key.json")).read_text())
+    assert prior["objective"] == "localise" and prior["readout"] == "features"
+    saved = json.loads((tmp_path / "eff" / "results.json").read_text())
+    assert saved["points"] and saved["verdict"]["met"] in (True, False)
+    assert "## Verdict" in report and ("**Met.**" in report or "**Not met.**" in report)
     again = run_efficiency(tmp_path / "eff2", scale, "quick", **kw)  # every cell cached
     assert again["points"] == res["points"] and again["wall_s"] < res["wall_s"]
     with pytest.raises(ConfigError, match="collects"):
         run_efficiency(tmp_path / "x", scale, "quick", cache_root=tmp_path / "cache",
                        tasks=("pick",), counts=(50,))  # fmt: skip
+
+
+def test_a_variant_row_is_paired_with_its_own_baseline():
+    rows = {"VideoDex", "BC-NDP", "VideoDex-Point", "BC-NDP-Point", "VideoDex-PaperFit"}
+    assert baseline_of("VideoDex-Point", rows) == "BC-NDP-Point"
+    assert baseline_of("VideoDex-PaperFit", rows) == "BC-NDP"  # no BC-NDP-PaperFit
+    assert baseline_of("BC-NDP-Point", rows) == "BC-NDP"
+    assert baseline_of("VideoDex", rows) == "BC-NDP"
+    assert baseline_of("VideoDex-Table-Point", rows) == "BC-NDP-Point"  # BC-NDP has no anchor
+    assert baseline_of("VideoDex-Table", rows) == "BC-NDP"

@@ -25,23 +25,32 @@ Three questions decide whether pretraining on retargeted human clips can help an
    pre-shapes on the way), and every task touches or closes at the bottom of its reach (push:
    where the push starts, open: at the handle); the first step, not the lowest, so that a
    press or a slide after the arrival does not move it.
+4. Do the trajectories themselves say where to go? `target_probe` asks question 3 with perfect
+   perception: the object's pixel in the first image (annotated on a human clip, the sim
+   object's on a robot demo) in place of the features. If the retargeted human grasp points
+   barely follow the object's pixel (a within-human error near their spread), the human data
+   cannot teach any image -> reach mapping, whatever the encoder: the anchor that maps the
+   clip into the robot frame, or the people's own variety, has erased it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from videodex.data.stats import wrist_to_point
 from videodex.data.store import TrajectoryStore
 
 PROBE_FOLDS = 5
 PROBE_RIDGE = 1.0  # ridge strength per sample on standardised features
 GRASP_SMOOTH = 9  # steps of the moving average of the wrist height (grasp_points)
 GRASP_TOL_M = 0.005  # m above the lowest smoothed height that counts as the bottom
+TARGET_RIDGE = 1e-3  # the target probe's ridge: 2 standardised pixel coordinates, no overfit
 
 
 def trajectory_stats(dataset: str | Path) -> dict[str, float]:
@@ -261,6 +270,7 @@ def cross_domain_probe(
     weights: str | None,
     image_size: int,
     weights_format: str = "videodex",
+    point: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Does an image -> grasp-point mapping learned on human first images transfer to robot
     first images? (module doc, 3). The ridge is fitted on the human clips' frozen first-image
@@ -268,19 +278,100 @@ def cross_domain_probe(
 
     Returns `human` and `robot` (episode counts) and, per feature set (`random`: the encoder
     at random init, seed 0; `prior`: with `weights`), the errors of `cross_domain_errors` in
-    cm. Counts only below 2 * PROBE_FOLDS human clips or 2 robot demos.
+    cm. Counts only below 2 * PROBE_FOLDS human clips or 2 robot demos. point: the hand point
+    the policy acts on (`policy.config.ActionPoint.offset`; None: the wrist), whose place at the
+    grasp is the goal.
     """
     human, robot = TrajectoryStore(human_dataset), TrajectoryStore(robot_dataset)
     out: dict[str, Any] = {"human": len(human), "robot": len(robot)}
     if len(human) < 2 * PROBE_FOLDS or len(robot) < 2:
         return out
-    h_goal = grasp_points(human.arrays("wrist"), hand=human.arrays("hand")) * 100  # cm
-    r_goal = grasp_points(robot.arrays("wrist"), hand=robot.arrays("hand")) * 100
+    h_goal, r_goal = goals(human, point) * 100, goals(robot, point) * 100  # cm
     h_img, r_img = human.arrays("image"), robot.arrays("image")
     for name, enc in _probe_encoders(encoder, weights, weights_format):
         h_feat, r_feat = _features(enc, h_img, image_size), _features(enc, r_img, image_size)
         out[name] = cross_domain_errors(h_feat, h_goal, r_feat, r_goal)
     return out
+
+
+def goals(store: TrajectoryStore, point: np.ndarray | None = None) -> np.ndarray:
+    """(E, 3) m: where each episode's hand point (`point` in the wrist frame; None: the wrist)
+    is at the grasp (`grasp_points`)."""
+    wrist = store.arrays("wrist")
+    if point is not None:
+        wrist = wrist_to_point(wrist.astype(np.float64), np.asarray(point, np.float64))
+    return grasp_points(wrist, hand=store.arrays("hand"))
+
+
+def target_probe(human_dataset: str | Path, robot_dataset: str | Path, camera: str,
+                 point: np.ndarray | None = None) -> dict:  # fmt: skip
+    """Do the trajectories say where to go, given where the object is seen? (module doc, 4).
+
+    The same `cross_domain_errors` as `cross_domain_probe`, with the object's pixel in the first
+    image in place of learned features: the annotated pixel (`visual_data.
+    annotated_object_pixel`) for a human clip, the sim object's table position seen by
+    `camera` for a robot demo. So perception is perfect, and what is left is whether the
+    retargeted human grasp points follow the object's pixel, and whether they follow it as the
+    robot's do. Errors in cm; `human`, `robot`: rows used (clips without an annotation are left
+    out); `human_spread`: the human grasp points' mean distance to their mean."""
+    from videodex.experiments.stages import sim_states
+    from videodex.experiments.visual_data import annotated_object_pixel, camera_pixels
+    from videodex.robots.cameras import TABLE_TOP_Z
+
+    human, robot = TrajectoryStore(human_dataset), TrajectoryStore(robot_dataset)
+    h_uv = []
+    for prov in human.column("provenance"):
+        clip = json.loads(prov).get("clip", {})
+        uv = None
+        if clip.get("video") is not None:
+            uv = annotated_object_pixel(clip["video"], float(clip.get("start") or 0.0))
+        h_uv.append(np.full(2, np.nan) if uv is None else uv)
+    h_uv = np.asarray(h_uv, np.float64).reshape(-1, 2)
+    xy = [s.get("object_xy") if s else None for s in sim_states(robot_dataset)]
+    r_keep = np.array([v is not None for v in xy], bool)
+    h_keep = np.all(np.isfinite(h_uv), axis=1)
+    out: dict[str, Any] = {"human": int(h_keep.sum()), "robot": int(r_keep.sum())}
+    if h_keep.sum() < 2 * PROBE_FOLDS or r_keep.sum() < 2:
+        return out
+    r_xy = np.asarray([v for v in xy if v is not None], np.float64)
+    r_uv = camera_pixels(np.c_[r_xy, np.full(len(r_xy), TABLE_TOP_Z)], camera)
+    h_goal, r_goal = goals(human, point)[h_keep] * 100, goals(robot, point)[r_keep] * 100
+    out.update(cross_domain_errors(h_uv[h_keep], h_goal, r_uv, r_goal, ridge=TARGET_RIDGE))
+    out["human_spread"] = float(np.linalg.norm(h_goal - h_goal.mean(axis=0), axis=1).mean())
+    return out
+
+
+def target_markdown(target: dict[str, dict[str, Any]], camera: str) -> list[str]:
+    """The target probe's table and reading (task -> `target_probe` result)."""
+    lines = [
+        "Do the trajectories say where to go? The same probe with perfect perception: from the "
+        "object's pixel in the first image (annotated for a human clip; the sim object seen by "
+        f"the `{camera}` camera for a robot demo) to the grasp point, mean error in cm. A "
+        "within-human error near the human spread means the retargeted human paths do not follow "
+        "the object, and no prior trained on them can learn where to go from an image:",
+        "",
+        "| task | clips / demos | human spread | within human | human fit on robot "
+        "| offset removed | always the robot mean | within robot |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    cols = ("human_spread", "human_cv", "transfer", "transfer_centred", "robot_mean", "robot_cv")
+    for task, t in sorted(target.items()):
+        cells = [f"{t[k]:.1f}" if k in t else "-" for k in cols]
+        lines.append(f"| {task} | {t['human']} / {t['robot']} | " + " | ".join(cells) + " |")
+    out = []
+    for task, t in sorted(target.items()):
+        if "human_cv" not in t:
+            out.append(f"- {task}: too few annotated human clips ({t['human']}) for the probe.")
+            continue
+        told = 1 - t["human_cv"] / max(t["human_spread"], 1e-9)
+        out.append(
+            f"- {task}: the object's pixel explains {100 * told:.0f} % of the human grasp points' "
+            f"spread ({t['human_cv']:.1f} of {t['human_spread']:.1f} cm); fitted on the human "
+            f"clips it places the robot's {t['transfer_centred']:.1f} cm off once the mean offset "
+            f"is removed (within robot {t.get('robot_cv', float('nan')):.1f}, the robot mean "
+            f"{t['robot_mean']:.1f} cm)."
+        )
+    return [*lines, "", *out, ""]
 
 
 def markdown(
@@ -289,10 +380,13 @@ def markdown(
     probes: dict[str, dict[str, float]],
     encoder: str,
     cross: dict[str, dict[str, Any]] | None = None,
+    target: dict[str, dict[str, Any]] | None = None,
+    camera: str = "head",
 ) -> list[str]:
     """The Diagnostics section: trajectory statistics of each task's human and robot data, the
     localisation probe of each task's robot demos and (with `cross`, task -> the result of
-    `cross_domain_probe`) the cross-domain probe."""
+    `cross_domain_probe`) the cross-domain probe, and (with `target`, task -> `target_probe`)
+    the target probe seen from `camera`."""
     lines = ["## Diagnostics: why the action prior helps or not", ""]
     lines += [
         "Wrist paths of the retargeted human clips (the action prior) beside the robot demos "
@@ -326,6 +420,8 @@ def markdown(
     lines += ["", *reading(probes), *shape_reading(human, robot), ""]
     if cross:
         lines += cross_markdown(cross, encoder)
+    if target:
+        lines += target_markdown(target, camera)
     return lines
 
 
@@ -436,14 +532,19 @@ def shape_reading(
     return out
 
 
-def diagnose(ctx: Any, recipe: Any, tasks: tuple[Any, ...]) -> list[str]:
+def diagnose(
+    ctx: Any, recipe: Any, tasks: tuple[Any, ...], figures: dict[str, Any] | None = None
+) -> list[str]:
     """The Diagnostics section for `recipe` (a VideoDex recipe) on `tasks`, from the cached
-    stages of `ctx` (an experiments Context)."""
+    stages of `ctx` (an experiments Context). figures: a dict that receives the probes' numbers
+    (`probes`, `cross`, `target`: task -> the probe's result), for a verdict that cites them."""
     from videodex.experiments import stages
     from videodex.experiments.cells import encoder_weights
+    from videodex.policy.config import ActionPoint
 
     recipe = ctx.scale.resolve(recipe)
-    human, robot, probes, cross = {}, {}, {}, {}
+    point = ActionPoint(recipe.action_point or "wrist").offset(recipe.embodiment)
+    human, robot, probes, cross, target = {}, {}, {}, {}, {}
     weights, fmt = encoder_weights(ctx, recipe)
     size = ctx.scale.image_size
     for task in tasks:
@@ -451,5 +552,16 @@ def diagnose(ctx: Any, recipe: Any, tasks: tuple[Any, ...]) -> list[str]:
         r = stages.robot_dataset(ctx.cache, task, recipe.embodiment, ctx.scale, recipe.camera)
         human[task.value], robot[task.value] = trajectory_stats(h), trajectory_stats(r)
         probes[task.value] = localization_probe(r, recipe.encoder, weights, size, fmt)
-        cross[task.value] = cross_domain_probe(h, r, recipe.encoder, weights, size, fmt)
-    return markdown(human, robot, probes, recipe.encoder, cross)
+        cross[task.value] = cross_domain_probe(h, r, recipe.encoder, weights, size, fmt, point)
+        target[task.value] = target_probe(h, r, recipe.camera.value, point)
+    if figures is not None:
+        figures.update(probes=probes, cross=cross, target=target)
+    lines = markdown(human, robot, probes, recipe.encoder, cross, target, recipe.camera.value)
+    if point is not None:  # the probes' goal is the point the policies act on
+        lines[2:2] = [
+            f"The policies act on the hand's grasp point ({', '.join(f'{v:+.2f}' for v in point)}"
+            " m in the wrist frame, `robots.assembly.GRASP_POINT`), so the probes' goal is where "
+            "that point is at the grasp, not the wrist.",
+            "",
+        ]
+    return lines

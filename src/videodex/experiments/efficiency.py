@@ -13,6 +13,11 @@ Rows: VideoDex (camera-anchored human paths), BC-NDP (robot demos only), VideoDe
 object position as an extra input: the bound no image-side fix can pass), and by name (`--row`)
 BC-NDP-Front and VideoDex-Front, the paper's third-person camera. Every cell is a cached stage
 (`cells.evaluate_policy`), so a killed study resumes and tables share what they can.
+
+The report ends with the verdict (`experiments.verdict`): whether VideoDex clears the bar, and if
+not, which diagnostics explain why, from their own numbers. `split="train"` runs the same study on
+train objects (new placements), to choose a setting without looking at the test objects; it
+gives no verdict.
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ from videodex.experiments.cells import Context, evaluate_policy
 from videodex.experiments.recipe import ConfigError, Recipe, Scale
 from videodex.experiments.report import figure_png, say
 from videodex.experiments.stages import default_compute
+from videodex.experiments.verdict import markdown as verdict_markdown
+from videodex.experiments.verdict import verdict
 from videodex.geometry.workspace import WristAnchor
 from videodex.policy.config import Method
 from videodex.policy.device import Compute
@@ -42,7 +49,8 @@ log = logging.getLogger(__name__)
 
 EFFICIENCY_TASKS = (Task.PICK, Task.PLACE)
 BOOTSTRAP = 10_000
-SPLIT = "test"
+SPLIT = "test"  # the study's objects; `train` (seen objects, new placements) chooses settings
+SPLITS = ("test", "train")
 VIDEODEX_ROW, BASELINE_ROW = "VideoDex", "BC-NDP"
 ROWS: dict[str, Recipe] = {
     VIDEODEX_ROW: Recipe(),
@@ -56,6 +64,20 @@ EXTRA_ROWS: dict[str, Recipe] = {
     ORACLE_ROW: Recipe(method=Method.BC_NDP, oracle=True),
     "BC-NDP-Front": Recipe(method=Method.BC_NDP, camera=PolicyCamera.FRONT),
     "VideoDex-Front": Recipe(wrist_anchor=WristAnchor.PAPER_FIT, camera=PolicyCamera.FRONT),
+    # the localising prior's point readout: the policy sees only the object's pixel
+    "VideoDex-Point": Recipe(visual_readout="point"),
+    "BC-NDP-Point": Recipe(method=Method.BC_NDP, visual_readout="point"),
+    # human wrists through the two tables (`WristAnchor.TABLE`): the image -> reach mapping of
+    # the human data is the robot camera's
+    "VideoDex-Table": Recipe(wrist_anchor=WristAnchor.TABLE),
+    "VideoDex-Table-Point": Recipe(wrist_anchor=WristAnchor.TABLE, visual_readout="point"),
+    # the policy predicts the hand's grasp point (the demo scale's choice) or the wrist (the
+    # paper's; `policy.config.ActionPoint`), whatever the scale's default
+    "VideoDex-Grasp": Recipe(action_point="grasp"),
+    "BC-NDP-Grasp": Recipe(method=Method.BC_NDP, action_point="grasp"),
+    "VideoDex-Table-Grasp": Recipe(wrist_anchor=WristAnchor.TABLE, action_point="grasp"),
+    "VideoDex-Wrist": Recipe(action_point="wrist"),
+    "BC-NDP-Wrist": Recipe(method=Method.BC_NDP, action_point="wrist"),
 }
 COUNTS = {"quick": (3, 6), "demo": (10, 25), "full": (10, 25, 50, 125)}
 
@@ -120,10 +142,14 @@ def run_efficiency(
     oracle: bool = False,
     keep_going: bool = True,
     compute: Compute | None = None,
+    split: str = SPLIT,
 ) -> dict[str, Any]:
     """Run the study (module docstring) into `out`: results.json, report.md, efficiency.png.
     compute: the resolved device and precision of every torch stage (default the device auto
-    picks, fp32), recorded in results.json. Returns the results dict."""
+    picks, fp32), recorded in results.json; split: the objects of the episodes (`test`, or
+    `train` to choose a setting without looking at the test objects). Returns the results dict."""
+    if split not in SPLITS:
+        raise ConfigError(f"split must be one of {SPLITS}, got {split!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     use_tasks = tuple(Task(t) for t in (tasks or EFFICIENCY_TASKS))
@@ -156,7 +182,7 @@ def run_efficiency(
                 say(f"efficiency | {label} | {task.value} | {count} demos")
                 try:
                     for seed in scale.seeds:
-                        res = evaluate_policy(ctx, r, task, seed, SPLIT, videos=0)
+                        res = evaluate_policy(ctx, r, task, seed, split, videos=0)
                         p.outcomes.append([bool(x) for x in res["outcomes"]])
                 except KeyboardInterrupt:
                     raise
@@ -165,38 +191,78 @@ def run_efficiency(
                         raise
                     p.error = f"{type(e).__name__}: {e}"
                     log.exception("efficiency %s %s %d failed", label, task.value, count)
-                _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute)
-    return _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute)
+                _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute,
+                       split=split)  # fmt: skip
+    figures: dict[str, Any] = {}
+    extra = _diagnostics(ctx, table, use_tasks, points, figures)
+    return _write(out, scale, scale_name, points, time.perf_counter() - t0, ctx.compute, extra,
+                  figures, split)  # fmt: skip
+
+
+def _diagnostics(ctx: Context, table: dict[str, Recipe], tasks: tuple[Task, ...],
+                 points: list[Point], figures: dict[str, Any]) -> list[str] | None:  # fmt: skip
+    """The Diagnostics section (`experiments.diagnostics`: the localisation and cross-domain
+    probes of the visual prior, the two kinds of wrist paths) for the first row that pretrains
+    on human clips, over the tasks where it ran; their numbers go into `figures`. A failure is
+    reported, not raised."""
+    from videodex.experiments.diagnostics import diagnose
+
+    label = next((k for k, r in table.items() if r.uses_human and r.human_task is None), None)
+    ran = {p.task for p in points if p.row == label and not p.error and p.n}
+    if label is None or not ran:
+        return None
+    try:
+        return diagnose(ctx, table[label], tuple(t for t in tasks if t.value in ran), figures)
+    except Exception as e:  # the study is the result; the section says what went wrong
+        log.exception("efficiency diagnostics failed")
+        return ["## Diagnostics", "", f"Not computed: {type(e).__name__}: {e}", ""]
 
 
 def differences(points: list[Point]) -> list[dict[str, Any]]:
     """VideoDex - BC-NDP (and every other row - BC-NDP) per task and demo count."""
     by = {(p.row, p.task, p.demos): p for p in points if not p.error and p.n}
+    rows = {p.row for p in points}
     out = []
     for (row, task, demos), p in by.items():
-        base = by.get((BASELINE_ROW, task, demos))
-        if row == BASELINE_ROW or base is None:
+        against = baseline_of(row, rows)
+        base = by.get((against, task, demos))
+        if row == against or base is None:
             continue
         try:
             d = paired_difference(p.outcomes, base.outcomes)
         except ConfigError:
             continue
-        out.append({"row": row, "task": task, "demos": demos, **d})
+        out.append({"row": row, "against": against, "task": task, "demos": demos, **d})
     return out
 
 
+def baseline_of(row: str, rows: set[str]) -> str:
+    """The BC-NDP row a row is compared with: its own variant where the study has it
+    (VideoDex-Point against BC-NDP-Point, VideoDex-Table-Point too: BC-NDP has no anchor),
+    BC-NDP otherwise."""
+    parts = row.split("-")[1:]
+    for k in range(len(parts)):
+        twin = "-".join([BASELINE_ROW, *parts[k:]])
+        if twin in rows and twin != row:
+            return twin
+    return BASELINE_ROW
+
+
 def _write(out: Path, scale: Scale, scale_name: str, points: list[Point], seconds: float,
-           compute: Compute) -> dict[str, Any]:  # fmt: skip
+           compute: Compute, diagnostics: list[str] | None = None,
+           figures: dict[str, Any] | None = None, split: str = SPLIT) -> dict[str, Any]:  # fmt: skip
+    pts, diffs = [p.to_dict() for p in points], differences(points)
+    judged = verdict(diffs, pts, figures, VIDEODEX_ROW, BASELINE_ROW, ORACLE_ROW)
     results = {"scale": scale_name, "scale_config": scale.to_dict(),
-               "compute": compute.to_dict(), "split": SPLIT,
-               "points": [p.to_dict() for p in points], "differences": differences(points),
-               "wall_s": seconds}  # fmt: skip
+               "compute": compute.to_dict(), "split": split, "points": pts, "differences": diffs,
+               "verdict": judged if split == SPLIT else None, "wall_s": seconds}  # fmt: skip
     atomic_write_json(out / "results.json", results)
     try:
         atomic_write_bytes(out / "efficiency.png", plot(results))
     except Exception:  # a report without its plot is still a report
         log.exception("efficiency plot failed")
-    atomic_write_text(out / "report.md", "\n".join(markdown(results)) + "\n")
+    lines = markdown(results) + (["", *diagnostics] if diagnostics else [])
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     return results
 
 
@@ -208,7 +274,7 @@ def markdown(results: dict[str, Any]) -> list[str]:
     rows = list(dict.fromkeys(p["row"] for p in pts))
     sc = results["scale_config"]
     lines = [
-        "# Data efficiency: success against robot demos (test objects)",
+        f"# Data efficiency: success against robot demos ({_objects(results)})",
         "",
         f"Scale `{results['scale']}`: {sc['eval_episodes']} paired episodes x "
         f"{len(sc['seeds'])} training seed(s) per point, encoder `{sc['encoder']}` "
@@ -237,20 +303,30 @@ def markdown(results: dict[str, Any]) -> list[str]:
     diffs = results["differences"]
     if diffs:
         lines += ["## Paired difference against BC-NDP (same episodes, every seed)", "",
-                  "| row | task | demos | difference | 95 % interval | excludes 0 |",
-                  "|---|---|---|---|---|---|"]  # fmt: skip
+                  "| row | against | task | demos | difference | 95 % interval | excludes 0 |",
+                  "|---|---|---|---|---|---|---|"]  # fmt: skip
         for d in diffs:
             lo, hi = d["ci95"]
             ex = "yes" if lo > 0 or hi < 0 else "no"
-            lines.append(f"| {d['row']} | {d['task']} | {d['demos']} | {d['diff']:+.3f} | "
-                         f"[{lo:+.3f}, {hi:+.3f}] | {ex} |")  # fmt: skip
+            against = d.get("against", BASELINE_ROW)
+            lines.append(f"| {d['row']} | {against} | {d['task']} | {d['demos']} | "
+                         f"{d['diff']:+.3f} | [{lo:+.3f}, {hi:+.3f}] | {ex} |")  # fmt: skip
         lines.append("")
+    if results.get("verdict"):
+        lines += verdict_markdown(results["verdict"], VIDEODEX_ROW, BASELINE_ROW)
     errs = [p for p in pts if p["error"]]
     if errs:
         lines += ["## Failed points", ""]
         lines += [f"- {p['row']} / {p['task']} / {p['demos']}: {p['error']}" for p in errs]
         lines.append("")
     return lines
+
+
+def _objects(results: dict[str, Any]) -> str:
+    """What the episodes' objects were, for titles."""
+    if results.get("split", SPLIT) == SPLIT:
+        return "test objects"
+    return "train objects: for choosing settings"
 
 
 def _demo_axis(ax, counts: list[int]) -> None:
@@ -286,7 +362,7 @@ def plot(results: dict[str, Any]) -> bytes:
             ax.errorbar(x, y, yerr=err.T, marker="o", capsize=3, label=row)
         _demo_axis(ax, counts)
         ax.set_ylim(-0.02, 1.02)
-        ax.set_title(f"{task}: test objects")
+        ax.set_title(f"{task}: {_objects(results)}")
         ax.set_xlabel("robot demos")
         ax.set_ylabel("success")
         if ax.get_legend_handles_labels()[0]:

@@ -18,7 +18,7 @@ from videodex.data.trajectory import Embodiment, Task
 from videodex.geometry.gravity import GravityMethod
 from videodex.geometry.scale import ScaleMethod
 from videodex.geometry.workspace import WristAnchor
-from videodex.policy.config import METHODS, ConfigError, Method
+from videodex.policy.config import METHODS, ActionPoint, ConfigError, Method
 from videodex.retarget.wrist import WristConfig
 from videodex.robots.cameras import DEFAULT_CAMERA, PolicyCamera
 
@@ -44,6 +44,28 @@ class EncoderInit(enum.StrEnum):
     VISUAL_PRIOR = "visual-prior"
     FILE = "file"
     RANDOM = "random"
+
+
+class VisualObjective(enum.StrEnum):
+    """How the in-project visual prior is trained (`EncoderInit.VISUAL_PRIOR`).
+
+    time-contrastive: R3M's objective on the human clips' frames (`policy.visual_pretrain`), the
+    paper's visual prior. localise: point at the object a hand is about to take, in human frames
+    and in robot-camera frames of the workspace with train objects (`policy.visual_localise`),
+    so that the features mean the same place in both worlds.
+    """
+
+    TIME_CONTRASTIVE = "time-contrastive"
+    LOCALISE = "localise"
+
+
+def _action_point(value: str) -> str:
+    try:
+        return ActionPoint(value).value
+    except ValueError:
+        raise ConfigError(
+            f"action_point must be one of {[p.value for p in ActionPoint]}, got {value!r}"
+        ) from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +94,11 @@ class Recipe:
     camera: PolicyCamera = DEFAULT_CAMERA
     robot_demos: int | None = None  # robot demos of the task (None: the scale's count)
     oracle: bool = False  # the true object position is an extra policy input (an upper bound)
+    # what a tiny localising visual prior gives the policy (None: the scale's `visual_readout`)
+    visual_readout: str | None = None
+    # the hand point whose position the policy predicts (`policy.config.ActionPoint`; None: the
+    # scale's `action_point`)
+    action_point: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "wrist_anchor", WristAnchor(self.wrist_anchor))
@@ -98,6 +125,8 @@ class Recipe:
             raise ConfigError(f"human_noise must be >= 0, got {self.human_noise}")
         if self.demos_per_object is not None and self.demos_per_object < 1:
             raise ConfigError(f"demos_per_object must be >= 1, got {self.demos_per_object}")
+        if self.action_point is not None:
+            object.__setattr__(self, "action_point", _action_point(self.action_point))
 
     @property
     def uses_human(self) -> bool:
@@ -131,8 +160,22 @@ class Scale:
     # network) or keep it frozen with cached features (the CPU budget of quick / demo). Pick,
     # 120 demos, tiny encoder, 30 episodes: frozen 64 px 0.50, trained 64 px 0.57, 128 px 0.67.
     freeze_encoder: bool = False
+    # The visual prior's objective (`VisualObjective`) and, for `localise`, the robot-camera
+    # workspace frames per task it sees (train objects only)
+    visual_objective: VisualObjective = VisualObjective.TIME_CONTRASTIVE
+    workspace_frames: int = 150
+    # what a tiny localising encoder gives the policy (`policy.encoders.tiny.TinyReadout`).
+    # Chosen on train objects, two of them held out (pick, 6 demos of the other six, 96
+    # episodes, seed 0): VideoDex on the held-out two 0.54 with `features`, 0.46 with `point`
+    # (BC-NDP 0.42 / 0.38); `point` stays as the efficiency rows *-Point
+    visual_readout: str = "features"
+    # the hand point whose position every policy predicts (`policy.config.ActionPoint`) where
+    # a recipe does not name one
+    action_point: str = "wrist"
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))
+        object.__setattr__(self, "action_point", _action_point(self.action_point))
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         for name in ("human_clips", "eval_episodes", "image_size", "workers"):
             if getattr(self, name) < 1:
@@ -143,6 +186,8 @@ class Scale:
     def resolve(self, recipe: Recipe) -> Recipe:
         """`recipe` with this scale's encoder where the recipe keeps the default (ResNet-18):
         the demo's CPU budget takes a small encoder, the paper's protocol ResNet-18."""
+        if recipe.action_point is None:
+            recipe = dataclasses.replace(recipe, action_point=self.action_point)
         if recipe.encoder == DEFAULT_ENCODER and self.encoder != DEFAULT_ENCODER:
             return dataclasses.replace(recipe, encoder=self.encoder)
         return recipe
@@ -189,9 +234,16 @@ SCALES: dict[str, Scale] = {
         eval_episodes=30,
         seeds=(0,),
         image_size=64,
-        visual_steps=300,
+        # the localising prior (the time-contrastive one, 300 steps, placed the object to
+        # 4.1 cm on the head camera and did not carry from human to robot frames)
+        visual_steps=1500,
+        visual_objective=VisualObjective.LOCALISE,
         encoder="tiny",
         freeze_encoder=True,
+        # chosen on train objects (pick and place, 10 and 25 demos, 2 seeds x 50 episodes):
+        # VideoDex 0.52 / BC-NDP 0.455 on the grasp point, 0.462 / 0.460 on the wrist; the wrist
+        # stays as the rows *-Wrist, and the paper's protocol (`full`) keeps it
+        action_point="grasp",
     ),
     "full": Scale(),
 }

@@ -22,7 +22,7 @@ import numpy as np
 from videodex.data.store import TrajectoryStore
 from videodex.data.trajectory import Embodiment, Task
 from videodex.experiments.cache import StageCache
-from videodex.experiments.recipe import EncoderInit, Learner, Recipe, Scale
+from videodex.experiments.recipe import EncoderInit, Learner, Recipe, Scale, VisualObjective
 from videodex.geometry.workspace import WristAnchor
 from videodex.robots.cameras import DEFAULT_CAMERA, PolicyCamera, camera_pose
 
@@ -34,8 +34,12 @@ log = logging.getLogger(__name__)
 HUMAN_SEED = 0  # the human corpus is one fixed "internet": the same clips for every cell
 # Bumped when the retargeting of human clips changes what a dataset holds, so that a cache made
 # by older code is not reused (2: camera anchoring, the palm-down nominal wrist, left hands
-# mirrored, the surface-height rescale)
-HUMAN_DATASET_VERSION = 2
+# mirrored, the surface-height rescale; 3: clips stored in clip order, not in the order the
+# workers finish them, which made VideoDex's numbers vary from run to run)
+HUMAN_DATASET_VERSION = 3
+# the robot-camera workspace frames of the localising visual prior: train objects, episodes of
+# their own seed (the demos take ROBOT_SEED, evaluation its own), never a demonstration
+WORKSPACE_SEED = 101
 ROBOT_SEED = 0  # the robot demos too: training seeds vary the optimisation, not the data
 
 
@@ -269,10 +273,14 @@ def visual_prior(
     tasks: tuple[Task, ...],
     encoder: str,
     *,
+    camera: PolicyCamera = DEFAULT_CAMERA,
+    readout: str | None = None,
     compute: Compute | None = None,
 ) -> Path:
-    """An R3M-style encoder pretrained in the project on the human corpora of `tasks`, on
-    `compute`'s device and precision (default: `default_compute()`)."""
+    """The in-project visual prior of `scale.visual_objective`, pretrained on the human corpora
+    of `tasks` (and, to localise, on `camera`'s frames of their robot workspaces, with the
+    tiny encoder's `readout`, default the scale's), on `compute`'s device and precision
+    (default: `default_compute()`)."""
     compute = compute or default_compute()
     from videodex.experiments import visual_data
     from videodex.policy import visual_pretrain
@@ -286,6 +294,17 @@ def visual_prior(
         "image": scale.image_size,
         **compute_key(compute),
     }
+    if scale.visual_objective is VisualObjective.LOCALISE:
+        use = readout or scale.visual_readout
+        key.update(objective=scale.visual_objective.value, camera=camera_pose(camera).to_dict(),
+                   workspace=scale.workspace_frames, workspace_seed=WORKSPACE_SEED,
+                   readout=use)  # fmt: skip
+
+        def localiser(out: Path) -> dict[str, Any]:
+            return _localiser(out, scale, tasks, corpora, encoder, PolicyCamera(camera), use,
+                              compute)  # fmt: skip
+
+        return cache.run("visual-prior", key, localiser) / "visual" / "encoder.pt"
 
     def make(out: Path) -> dict[str, Any]:
         specs = visual_data.find_videos([corpus_paths(c)[0] for c in corpora])
@@ -298,6 +317,22 @@ def visual_prior(
         return _plain(res)
 
     return cache.run("visual-prior", key, make) / "visual" / "encoder.pt"
+
+
+def _localiser(out: Path, scale: Scale, tasks: tuple[Task, ...], corpora: list[Path],
+               encoder: str, camera: PolicyCamera, readout: str,
+               compute: Compute) -> dict[str, Any]:  # fmt: skip
+    from videodex.experiments import visual_data
+    from videodex.policy import visual_localise as vl
+
+    specs = visual_data.find_videos([corpus_paths(c)[0] for c in corpora])
+    frames = visual_data.localise_frames(specs, [t.value for t in tasks], camera.value,
+                                         per_task=scale.workspace_frames, seed=WORKSPACE_SEED,
+                                         progress=True)  # fmt: skip
+    cfg = vl.LocaliseConfig(encoder=encoder, image_size=scale.image_size,
+                            steps=scale.visual_steps, readout=readout,
+                            device=compute.device, bf16=compute.bf16)  # fmt: skip
+    return _plain(vl.pretrain_localiser(frames, out / "visual", cfg))
 
 
 def _plain(obj: Any) -> dict[str, Any]:
@@ -326,4 +361,6 @@ def learner_key(recipe: Recipe) -> dict[str, Any]:
             d.pop(k)
     if recipe.encoder_init is not EncoderInit.FILE:
         d.pop("encoder_weights")
+    if d.get("action_point") in (None, "wrist"):  # the paper's: keys from before it stay
+        d.pop("action_point", None)
     return d

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from videodex.errors import VideodexError
+from videodex.geometry.intrinsics import Intrinsics
 from videodex.policy.visual_pretrain import FrameClips
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".webm")
@@ -171,3 +172,175 @@ def synthetic_clips(
             img[m] = (0.95, 0.1, 0.1)
             frames[c, t] = (np.clip(img, 0, 1) * 255).astype(np.uint8)
     return FrameClips.from_array(frames)
+
+
+# ------------------------------------------------------------------ the localising prior's frames
+def object_frames(
+    specs: Sequence[ClipSpec], *, per_clip: int = 8, size: int = 128, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Human frames before the grasp, each with the pixel of the object the hand will take.
+
+    Per clip, `per_clip` frames evenly from the action's start to two frames before the grasp,
+    centre-cropped square and resized to `size` as a clip's first image is
+    (`retarget.pipeline_clip.first_image`). The object's pixel is what a hand-object detector
+    gives on real clips (EPIC-KITCHENS-100 ships such detections); the synthetic corpus takes it
+    from its ground truth (`<clip>.gt.npz`: camera and object poses, intrinsics), and a clip
+    without one is refused by name. Returns images (N, size, size, 3) uint8 and targets (N, 2)
+    float32, the pixel normalised to [-1, 1] over the square (frames whose object is behind the
+    camera or outside the square are left out).
+    """
+    from tqdm import tqdm
+
+    from videodex.retarget.pipeline_clip import first_image
+    from videodex.video.decode import iter_frames
+
+    images, targets = [], []
+    for spec in tqdm(specs, desc="object frames", disable=not progress):
+        gt_path = spec.video.with_name(spec.video.stem + ".gt.npz")
+        if not gt_path.exists():
+            raise VisualDataError(
+                f"{spec.video}: no object annotation ({gt_path.name}); the localising prior "
+                "needs the active object's position in each frame (hand-object detections)"
+            )
+        with np.load(gt_path) as gt:
+            meta = json.loads(str(gt["meta"]))
+            T_cam, T_obj = gt["T_world_cam"], gt["T_world_object"]
+            frame_index = gt["frame_index"]
+        K = Intrinsics(**meta["intrinsics"])
+        grasp = int(meta["phases"]["grasp"] * meta["fps"])
+        first = int(meta["first_action"])
+        want = set(np.linspace(first, max(first, grasp - 2), per_clip).round().astype(int).tolist())
+        row = {int(f): i for i, f in enumerate(frame_index)}
+        for _, idx, frame in iter_frames(spec.video):
+            if idx not in want or idx not in row:
+                continue
+            i = row[idx]
+            uv = _object_pixel(T_cam[i], T_obj[i], K, frame.shape[1], frame.shape[0])
+            if uv is None or np.abs(uv).max() > 1:
+                continue
+            images.append(first_image(frame, (size, size)))
+            targets.append(uv)
+    if not images:
+        raise VisualDataError(
+            f"none of the {len(specs)} clips gave a frame with its object in view"
+        )
+    return np.stack(images), np.stack(targets)
+
+
+def workspace_frames(
+    tasks: Sequence[str], camera: str, *, per_task: int, seed: int, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Robot-camera frames of the simulated workspace, each with its object's pixel.
+
+    Episodes `0 .. per_task - 1` of seed `seed` on each task's train objects (never a test
+    object), reset as an evaluation would and rendered from `camera` at the policy's 128 px;
+    no demonstration is run, so no action is seen. Returns images (N, 128, 128, 3) uint8 and
+    targets (N, 2) float32 in [-1, 1] (objects outside the image are left out).
+    """
+    import logging
+
+    import mujoco
+    from tqdm import tqdm
+
+    from videodex.sim.env import SimEnv
+    from videodex.sim.scene import IMAGE_SIZE
+    from videodex.sim.tasks import make_episodes
+
+    images, targets = [], []
+    envs: dict[tuple[str, str], SimEnv] = {}
+    try:
+        for task in tasks:
+            eps = make_episodes(task, "train", "leap", per_task, seed=seed)
+            for ep in tqdm(eps, desc=f"workspace frames {task}", disable=not progress):
+                env = envs.get((task, ep.variant))
+                if env is None:
+                    env = envs[(task, ep.variant)] = SimEnv(task, ep.variant, "leap")
+                if mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, "object") < 0:
+                    logging.getLogger(__name__).info(
+                        "workspace frames: task %s has no free object to point at; skipped", task
+                    )
+                    break
+                env.reset(ep)
+                img = env.first_image(IMAGE_SIZE, camera)
+                uv = camera_pixels(env.data.body("object").xpos[None], camera)[0]
+                if not np.all(np.isfinite(uv)) or np.abs(uv).max() > 1:
+                    continue
+                images.append(img)
+                targets.append(uv)
+    finally:
+        for env in envs.values():
+            env.close()
+    if not images:
+        raise VisualDataError(f"no workspace frame of {list(tasks)} shows its object")
+    return np.stack(images), np.stack(targets)
+
+
+def annotated_object_pixel(video: str | Path, t: float) -> np.ndarray | None:
+    """The active object's pixel (2,) in [-1, 1] over the centre square (as `object_frames`)
+    in the frame of `video` nearest to `t` s, from its annotation (`<clip>.gt.npz`), or None
+    (no annotation, or the object behind the camera)."""
+    video = Path(video)
+    gt_path = video.with_name(video.stem + ".gt.npz")
+    if not gt_path.exists():
+        return None
+    with np.load(gt_path) as gt:
+        meta = json.loads(str(gt["meta"]))
+        i = int(np.argmin(np.abs(gt["times"] - t)))
+        T_cam, T_obj = gt["T_world_cam"][i], gt["T_world_object"][i]
+    K = Intrinsics(**meta["intrinsics"])
+    return _object_pixel(T_cam, T_obj, K, K.width, K.height)
+
+
+def _object_pixel(
+    T_world_cam: np.ndarray, T_world_object: np.ndarray, K: Intrinsics, width: int, height: int
+) -> np.ndarray | None:
+    """The object's pixel (2,) float32 in [-1, 1] over the centre square of a width x height
+    frame seen by a camera (4, 4) with intrinsics K, or None behind the camera."""
+    p = np.linalg.solve(T_world_cam, T_world_object[:, 3])
+    if p[2] <= 1e-3:
+        return None
+    return _in_square(K.project(p[:3]), width, height)
+
+
+def camera_pixels(points: np.ndarray, camera: str) -> np.ndarray:
+    """Points (N, 3) m in the robot base frame -> (N, 2) float32 their pixels in [-1, 1] in
+    the policy's square image (`sim.scene.IMAGE_SIZE`) of robot camera `camera` (NaN behind
+    it)."""
+    from videodex.robots.cameras import camera_pose
+    from videodex.sim.scene import IMAGE_SIZE
+
+    pose = camera_pose(camera)
+    T_cam_base = np.linalg.inv(pose.T_base_cam())
+    f = (IMAGE_SIZE / 2) / np.tan(np.radians(pose.fovy) / 2)
+    K = Intrinsics(f, f, IMAGE_SIZE / 2, IMAGE_SIZE / 2, IMAGE_SIZE, IMAGE_SIZE)
+    out = np.full((len(points), 2), np.nan, np.float32)
+    for n, x in enumerate(np.asarray(points, np.float64)):
+        p = T_cam_base @ np.r_[x, 1.0]
+        if p[2] > 1e-3:
+            out[n] = _in_square(K.project(p[:3]), IMAGE_SIZE, IMAGE_SIZE)
+    return out
+
+
+def _in_square(pixel: np.ndarray, width: int, height: int) -> np.ndarray:
+    """A pixel (2,) of a width x height image -> (2,) float32 normalised to [-1, 1] over the
+    image's centre square (the crop `first_image` keeps): u right, v down."""
+    side = min(width, height)
+    x0, y0 = (width - side) / 2, (height - side) / 2
+    return np.array([(pixel[0] - x0) / side * 2 - 1, (pixel[1] - y0) / side * 2 - 1], np.float32)
+
+
+def localise_frames(
+    specs: Sequence[ClipSpec], tasks: Sequence[str], camera: str, *, per_task: int, seed: int,
+    per_clip: int = 8, progress: bool = False,
+):  # fmt: skip
+    """The localising prior's training set (`policy.visual_localise.LocaliseFrames`): the human
+    `object_frames` of `specs` and the robot `workspace_frames` of `tasks` from `camera`."""
+    from videodex.policy import visual_localise as vl
+
+    h_img, h_uv = object_frames(specs, per_clip=per_clip, progress=progress)
+    r_img, r_uv = workspace_frames(tasks, camera, per_task=per_task, seed=seed, progress=progress)
+    return vl.LocaliseFrames(
+        np.concatenate([h_img, r_img]),
+        np.concatenate([h_uv, r_uv]),
+        np.r_[np.full(len(h_img), vl.HUMAN, np.int8), np.full(len(r_img), vl.ROBOT, np.int8)],
+    )

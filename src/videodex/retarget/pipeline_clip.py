@@ -34,7 +34,7 @@ from videodex.engine import one_thread
 from videodex.geometry.errors import GeometryError
 from videodex.geometry.gravity import GravityError, GravityMethod
 from videodex.geometry.signal import resample_rbf
-from videodex.geometry.workspace import sample_augmentation
+from videodex.geometry.workspace import WristAnchor, sample_augmentation
 from videodex.perception.detect import detect_frames
 from videodex.perception.detectors import Detector, DetectorError, DetectorKind, make_detector
 from videodex.perception.filters import TrackConfig
@@ -54,6 +54,7 @@ from videodex.retarget.wrist import (
     WristOutsideError,
     WristRetargetError,
     WristScaleError,
+    WristSurfaceError,
     retarget_wrist,
 )
 from videodex.robots import leap_hand
@@ -82,6 +83,7 @@ class FailReason(enum.StrEnum):
     PNP_FAILED = "pnp_failed"
     SCALE_FAILED = "scale_failed"  # the camera track could not be made metric (imu / hand)
     OUTSIDE_REACH = "outside_reach"  # an anchored wrist path leaves the robot's reach
+    NO_SURFACE = "no_surface"  # the table anchor found no work surface below the camera
     HAND_RETARGET_FAILED = "hand_retarget_failed"
     INVALID_TRAJECTORY = "invalid_trajectory"
     INTERNAL_ERROR = "internal_error"
@@ -140,6 +142,11 @@ class ClipPipelineConfig:
             raise ValueError(f"min_hand_fraction must lie in (0, 1], got {self.min_hand_fraction}")
         if len(self.image_size) != 2 or min(self.image_size) < 8:
             raise ValueError(f"image_size must be (H, W) >= 8 px, got {self.image_size}")
+        if self.wrist.anchor is WristAnchor.TABLE and self.gravity is not GravityMethod.SURFACE:
+            raise ValueError(
+                f"wrist anchor 'table' needs gravity 'surface' (the work surface's distance "
+                f"below the first camera), got gravity {self.gravity.value!r}"
+            )
 
     def summary(self) -> dict[str, Any]:
         """The settings that shape an episode, JSON-ready."""
@@ -286,6 +293,8 @@ def _run(clip: Clip, cfg: ClipPipelineConfig, stats: dict[str, float]) -> Trajec
                                side=side, **extra)  # fmt: skip
     except WristOutsideError as e:
         raise _Fail(FailReason.OUTSIDE_REACH, f"wrist: {e}") from e
+    except WristSurfaceError as e:
+        raise _Fail(FailReason.NO_SURFACE, f"wrist: {e}") from e
     except WristRetargetError as e:
         lost = (~tracked).mean() > 1 - cfg.wrist.min_good_fraction
         reason = FailReason.TRACKING_LOST if lost else FailReason.PNP_FAILED
