@@ -85,28 +85,26 @@ def explain(
         if task not in tasks or "transfer_centred" not in t:
             continue
         if t["transfer_centred"] < CROSS_GAIN * t["robot_mean"] <= t["transfer"]:
-            out.append({
-                "kind": "offset", "task": task, "transfer_cm": t["transfer"],
-                "transfer_centred_cm": t["transfer_centred"], "robot_mean_cm": t["robot_mean"],
-                "text": f"{task}: the human goals follow the object's pixel as the robot's do "
+            out.append(_transfer(
+                "offset", task, t,
+                f"{task}: the human goals follow the object's pixel as the robot's do "
                 f"({t['transfer_centred']:.1f} cm once their mean offset is removed, against "
                 f"{t['robot_mean']:.1f} cm for the robot mean) but sit elsewhere on average (the "
                 f"fit as it stands: {t['transfer']:.1f} cm): the prior starts fine-tuning from "
                 "the wrong place, which the robot demos must unlearn (target probe).",
-            })  # fmt: skip
+            ))  # fmt: skip
     for task, c in sorted(figures.get("cross", {}).items()):
         p = c.get("prior", c.get("random"))
         if task not in tasks or p is None:
             continue
         if p["transfer_centred"] >= CROSS_GAIN * p["robot_mean"]:
-            out.append({
-                "kind": "cross", "task": task, "transfer_cm": p["transfer"],
-                "transfer_centred_cm": p["transfer_centred"], "robot_mean_cm": p["robot_mean"],
-                "text": f"{task}: the human-fitted image-to-goal mapping places the robot grasp "
+            out.append(_transfer(
+                "cross", task, p,
+                f"{task}: the human-fitted image-to-goal mapping places the robot grasp "
                 f"point {p['transfer']:.1f} cm off ({p['transfer_centred']:.1f} cm with its offset"
                 f" removed) against {p['robot_mean']:.1f} cm for always answering the robot mean:"
                 " where to go does not cross from human to robot frames (cross-domain probe).",
-            })  # fmt: skip
+            ))  # fmt: skip
     by = {(p["row"], p["task"], p["demos"]): p for p in points if p.get("rate") is not None}
     for task in sorted(tasks):
         counts = sorted(n for (r, k, n) in by if r == oracle and k == task)
@@ -128,6 +126,13 @@ def explain(
                 f"than the {GRASP_CM:.0f} cm a grasp forgives (localisation probe).",
             })  # fmt: skip
     return out
+
+
+def _transfer(kind: str, task: str, probe: dict[str, float], text: str) -> dict[str, Any]:
+    """A reason that quotes a transfer probe's three errors (cm)."""
+    return {"kind": kind, "task": task, "transfer_cm": probe["transfer"],
+            "transfer_centred_cm": probe["transfer_centred"],
+            "robot_mean_cm": probe["robot_mean"], "text": text}  # fmt: skip
 
 
 def _counts(counts: list[int]) -> str:
