@@ -17,13 +17,12 @@ from videodex.data.stats import (
     point_to_wrist,
     wrist_to_point,
 )
-from videodex.data.trajectory import NOMINAL_WRIST, Embodiment, Source
+from videodex.data.trajectory import GRASP_POINT, NOMINAL_WRIST, Embodiment, Source
 from videodex.geometry.so3 import exp_so3
 from videodex.policy import checkpoint
 from videodex.policy.config import ActionPoint, Method, PolicyConfig, TrainConfig
 from videodex.policy.predictor import PolicyPredictor
 from videodex.policy.train import train
-from videodex.robots.assembly import GRASP_POINT
 
 OFFSET = np.array([0.13, -0.02, 0.05])
 

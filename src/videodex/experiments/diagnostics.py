@@ -560,7 +560,7 @@ def diagnose(
     if point is not None:  # the probes' goal is the point the policies act on
         lines[2:2] = [
             f"The policies act on the hand's grasp point ({', '.join(f'{v:+.2f}' for v in point)}"
-            " m in the wrist frame, `robots.assembly.GRASP_POINT`), so the probes' goal is where "
+            " m in the wrist frame, `data.trajectory.GRASP_POINT`), so the probes' goal is where "
             "that point is at the grasp, not the wrist.",
             "",
         ]

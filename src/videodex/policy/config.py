@@ -10,7 +10,7 @@ import enum
 from pathlib import Path
 from typing import Any
 
-from videodex.data.trajectory import N_STEPS, WRIST_DIM, Embodiment
+from videodex.data.trajectory import GRASP_POINT, N_STEPS, WRIST_DIM, Embodiment
 from videodex.errors import VideodexError
 from videodex.policy.device import Device, Precision  # importable from here too, as before
 
@@ -30,7 +30,7 @@ class ActionPoint(enum.StrEnum):
     """The hand point whose position a policy predicts (with the wrist's rotation).
 
     wrist: the wrist itself (the paper). grasp: the embodiment's grasp point
-    (`robots.assembly.GRASP_POINT`), where a closed hand holds an object: it goes to the object
+    (`data.trajectory.GRASP_POINT`), where a closed hand holds an object: it goes to the object
     whatever the hand's yaw or grasp style, where a wrist behind the object turns around it with
     the hand. The datasets keep wrist poses; the policy's normaliser converts (`data.stats`).
     """
@@ -42,8 +42,6 @@ class ActionPoint(enum.StrEnum):
         """(3,) m in the wrist frame, or None for the wrist."""
         if self is ActionPoint.WRIST:
             return None
-        from videodex.robots.assembly import GRASP_POINT
-
         return GRASP_POINT[Embodiment(embodiment)].copy()
 
 

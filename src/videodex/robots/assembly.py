@@ -69,20 +69,6 @@ HOME_SEED = {
 }
 
 
-# The grasp point: where a closed hand holds an object, in the wrist frame (m). A policy may act
-# on it instead of the wrist (`policy.config.ActionPoint.GRASP`). LEAP: the cage holds the object
-# 0.13 m ahead of the heel of the palm (`sim.experts.grasp.LeapGrasp.grip_ahead`), 0.02 m towards
-# the ring finger (its `side`: wrist -y) and about 0.05 m under the palm (the centre of a
-# 6-12 cm object whose top is 2 cm below it). Gripper: the TCP between the fingertips, 0.15 m
-# along the approach axis (`GripperGrasp.finger_z`). A human hand's is about (0.06-0.10, 0,
-# 0.03-0.05) by the same axes (0.6 of a 10-11 cm palm ahead, the palm's thickness under it),
-# close enough that one robot point serves the retargeted human clips too.
-GRASP_POINT = {
-    Embodiment.LEAP: np.array([0.13, -0.02, 0.05]),
-    Embodiment.GRIPPER: np.array([0.0, 0.0, 0.15]),
-}
-
-
 def home_wrist(embodiment: Embodiment | str) -> np.ndarray:
     """(6,) the default start wrist of `embodiment` (position m + rotation vector rad)."""
     return HOME_WRIST[Embodiment(embodiment)].copy()
