@@ -59,3 +59,11 @@ def test_the_prior_normaliser_keys_only_videodex_and_only_when_it_is_not_the_rob
     assert learner_key(scale.resolve(Recipe(normalizer="stage"))) == {**base, "normalizer": "stage"}
     bc = learner_key(scale.resolve(Recipe(method=Method.BC_NDP)))
     assert learner_key(scale.resolve(Recipe(method=Method.BC_NDP, normalizer="stage"))) == bc
+    import dataclasses
+
+    import pytest
+
+    from videodex.experiments.recipe import ConfigError
+
+    with pytest.raises(ConfigError, match="normalizer"):
+        dataclasses.replace(scale, normalizer="merged")  # not a prior normaliser

@@ -187,6 +187,10 @@ class Scale:
     def __post_init__(self) -> None:
         object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))
         object.__setattr__(self, "action_point", _action_point(self.action_point))
+        if self.normalizer not in PRIOR_NORMALIZERS:
+            raise ConfigError(
+                f"scale.normalizer must be one of {PRIOR_NORMALIZERS}, got {self.normalizer!r}"
+            )
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         for name in ("human_clips", "eval_episodes", "image_size", "workers"):
             if getattr(self, name) < 1:
@@ -196,7 +200,8 @@ class Scale:
 
     def resolve(self, recipe: Recipe) -> Recipe:
         """`recipe` with this scale's encoder where the recipe keeps the default (ResNet-18):
-        the demo's CPU budget takes a small encoder, the paper's protocol ResNet-18."""
+        the demo's CPU budget takes a small encoder, the paper's protocol ResNet-18; and with
+        this scale's action point and prior normaliser where the recipe names none."""
         if recipe.action_point is None:
             recipe = dataclasses.replace(recipe, action_point=self.action_point)
         if recipe.normalizer is None:
