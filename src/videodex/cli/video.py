@@ -26,6 +26,7 @@ Gravity = common.choice("videodex.geometry.gravity", "GravityMethod")
 CameraMotion = common.choice("videodex.retarget.pipeline_wrist", "CameraMotion")
 MetricScale = common.choice("videodex.geometry.scale", "ScaleMethod")
 Anchor = common.choice("videodex.geometry.workspace", "WristAnchor")
+Transfer = common.choice("videodex.retarget.wrist", "GraspTransfer")
 
 
 def clips(
@@ -141,6 +142,13 @@ def retarget(
     robot_camera: Annotated[
         str, typer.Option(help="the robot's policy camera: head | front | EXTRINSICS.json")
     ] = "head",
+    transfer: Annotated[
+        Transfer,
+        typer.Option(
+            help="wrist (the paper: the robot wrist goes where the person's went) | grasp "
+            "(the robot hand's grasp point goes where the person's hand held the object)"
+        ),
+    ] = "wrist",
     odometry_scale: Annotated[
         float, typer.Option(help="metres per odometry unit (with --metric-scale manual)")
     ] = 1.0,
@@ -190,7 +198,8 @@ def retarget(
             calibration=None if calibration is None else str(calibration), seed=seed,
             wrist=WristConfig(scale_method=str(metric_scale), odometry_scale=odometry_scale,
                               cutoff_hz=cutoff_hz,
-                              anchor=str(anchor), robot_camera=resolve_camera(robot_camera)),
+                              anchor=str(anchor), robot_camera=resolve_camera(robot_camera),
+                              transfer=str(transfer)),
         )  # fmt: skip
         s = run_retarget(videos, annotations, task, embodiment, out, str(gravity), str(engine),
                          workers, limit,

@@ -82,6 +82,10 @@ EXTRA_ROWS: dict[str, Recipe] = {
     # (`TrainConfig.normalizer`); BC-NDP has no pretraining stage
     "VideoDex-StageNorm": Recipe(normalizer="stage"),
     "VideoDex-RobotNorm": Recipe(normalizer="robot"),
+    # retargeting puts the robot's grasp point where the person held the object, or the robot
+    # wrist on the person's (`retarget.wrist.GraspTransfer`), whatever the scale's default
+    "VideoDex-GraspMap": Recipe(transfer="grasp"),
+    "VideoDex-WristMap": Recipe(transfer="wrist"),
 }
 COUNTS = {"quick": (3, 6), "demo": (10, 25), "full": (10, 25, 50, 125)}
 

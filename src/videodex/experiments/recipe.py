@@ -19,7 +19,7 @@ from videodex.geometry.gravity import GravityMethod
 from videodex.geometry.scale import ScaleMethod
 from videodex.geometry.workspace import WristAnchor
 from videodex.policy.config import METHODS, ActionPoint, ConfigError, Method
-from videodex.retarget.wrist import WristConfig
+from videodex.retarget.wrist import GraspTransfer, WristConfig
 from videodex.robots.cameras import DEFAULT_CAMERA, PolicyCamera
 
 DEFAULT_ENCODER = "resnet18"
@@ -60,6 +60,15 @@ class VisualObjective(enum.StrEnum):
 
 
 PRIOR_NORMALIZERS = ("robot", "stage")
+
+
+def _transfer(value: str) -> str:
+    try:
+        return GraspTransfer(value).value
+    except ValueError:
+        raise ConfigError(
+            f"transfer must be one of {[t.value for t in GraspTransfer]}, got {value!r}"
+        ) from None
 
 
 def _action_point(value: str) -> str:
@@ -105,9 +114,14 @@ class Recipe:
     # how the human clips are normalised in pretraining (`TrainConfig.normalizer`: robot, stage;
     # None: the scale's `normalizer`); a robot-only method has one stage, so it does not matter
     normalizer: str | None = None
+    # which point of the person's hand the robot's copies in retargeting
+    # (`retarget.wrist.GraspTransfer`: wrist, grasp; None: the scale's `transfer`)
+    transfer: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "wrist_anchor", WristAnchor(self.wrist_anchor))
+        if self.transfer is not None:
+            object.__setattr__(self, "transfer", _transfer(self.transfer))
         object.__setattr__(self, "camera", PolicyCamera(self.camera))
         if self.robot_demos is not None and self.robot_demos < 1:
             raise ConfigError(f"robot_demos must be >= 1, got {self.robot_demos}")
@@ -183,9 +197,11 @@ class Scale:
     # a recipe does not name one
     action_point: str = "wrist"
     normalizer: str = "robot"  # of the human clips in pretraining (`Recipe.normalizer`)
+    transfer: str = "wrist"  # the hand point retargeting copies (`Recipe.transfer`)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))
+        object.__setattr__(self, "transfer", _transfer(self.transfer))
         object.__setattr__(self, "action_point", _action_point(self.action_point))
         if self.normalizer not in PRIOR_NORMALIZERS:
             raise ConfigError(
@@ -201,9 +217,12 @@ class Scale:
     def resolve(self, recipe: Recipe) -> Recipe:
         """`recipe` with this scale's encoder where the recipe keeps the default (ResNet-18):
         the demo's CPU budget takes a small encoder, the paper's protocol ResNet-18; and with
-        this scale's action point and prior normaliser where the recipe names none."""
+        this scale's action point, prior normaliser and grasp transfer where the recipe names
+        none."""
         if recipe.action_point is None:
             recipe = dataclasses.replace(recipe, action_point=self.action_point)
+        if recipe.transfer is None:
+            recipe = dataclasses.replace(recipe, transfer=self.transfer)
         if recipe.normalizer is None:
             recipe = dataclasses.replace(recipe, normalizer=self.normalizer)
         if recipe.encoder == DEFAULT_ENCODER and self.encoder != DEFAULT_ENCODER:

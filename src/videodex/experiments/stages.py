@@ -100,6 +100,9 @@ def human_dataset(
     }
     if recipe.wrist_anchor is not WristAnchor.PAPER_FIT:
         base_key["robot_camera"] = camera_pose(recipe.camera).to_dict()
+    transfer = recipe.transfer or "wrist"
+    if transfer != "wrist":  # the paper's: keys from before it stay
+        base_key["transfer"] = transfer
 
     def make(out: Path) -> dict[str, Any]:
         cfg = ClipPipelineConfig(
@@ -112,6 +115,7 @@ def human_dataset(
                 cutoff_hz=recipe.wrist_cutoff_hz,
                 anchor=recipe.wrist_anchor,
                 robot_camera=camera_pose(recipe.camera),
+                transfer=transfer,
             ),
         )
         summary = retarget(
@@ -357,12 +361,13 @@ def learner_key(recipe: Recipe) -> dict[str, Any]:
         d.pop("method")
     if not recipe.uses_human:  # human-data knobs do not matter to robot-only methods
         for k in ("gravity", "human_task", "human_noise", "odometry_scale", "wrist_cutoff_hz",
-                  "wrist_anchor", "normalizer"):  # fmt: skip
+                  "wrist_anchor", "normalizer", "transfer"):  # fmt: skip
             d.pop(k)
     if d.get("normalizer") in (None, "robot"):  # the default: keys from before it stay
         d.pop("normalizer", None)
     if recipe.encoder_init is not EncoderInit.FILE:
         d.pop("encoder_weights")
-    if d.get("action_point") in (None, "wrist"):  # the paper's: keys from before it stay
-        d.pop("action_point", None)
+    for k in ("action_point", "transfer"):  # the paper's wrist: keys from before them stay
+        if d.get(k) in (None, "wrist"):
+            d.pop(k, None)
     return d

@@ -29,7 +29,13 @@ from typing import Any
 import cv2
 import numpy as np
 
-from videodex.data.trajectory import Embodiment, Source, Trajectory, TrajectoryError
+from videodex.data.trajectory import (
+    GRASP_POINT,
+    Embodiment,
+    Source,
+    Trajectory,
+    TrajectoryError,
+)
 from videodex.engine import one_thread
 from videodex.geometry.errors import GeometryError
 from videodex.geometry.gravity import GravityError, GravityMethod
@@ -50,6 +56,7 @@ from videodex.retarget.pipeline_wrist import (
     scale_inputs,
 )
 from videodex.retarget.wrist import (
+    GraspTransfer,
     WristConfig,
     WristOutsideError,
     WristRetargetError,
@@ -138,6 +145,10 @@ class ClipPipelineConfig:
         object.__setattr__(self, "camera", CameraMotion(self.camera))
         object.__setattr__(self, "detector", DetectorKind(self.detector))
         object.__setattr__(self, "hand_method", hand_retarget.Method(self.hand_method))
+        w = self.wrist
+        if w.transfer is GraspTransfer.GRASP and w.robot_grasp_point is None:
+            point = tuple(GRASP_POINT[self.robot].tolist())  # the robot hand's own grasp point
+            object.__setattr__(self, "wrist", dataclasses.replace(w, robot_grasp_point=point))
         if not 0 < self.min_hand_fraction <= 1:
             raise ValueError(f"min_hand_fraction must lie in (0, 1], got {self.min_hand_fraction}")
         if len(self.image_size) != 2 or min(self.image_size) < 8:
@@ -163,6 +174,7 @@ class ClipPipelineConfig:
             "lowpass_hz": self.track.cutoff_hz,
             "scale": self.wrist.scale_method.value,
             "anchor": self.wrist.anchor.value,
+            "transfer": self.wrist.transfer.value,
             "robot_camera": self.wrist.robot_camera.to_dict(),
             "image_size": list(self.image_size),
             "calibration": self.calibration,

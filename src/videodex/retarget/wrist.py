@@ -24,6 +24,14 @@ may overshoot it slightly). An anchored clip whose path leaves the reach box by 
 `WristConfig.max_outside_m` is rejected (`WristOutsideError`): the person did something the
 robot cannot.
 
+`GraspTransfer` says which point of the hand the robot copies. wrist (the paper): the robot
+wrist goes where the person's wrist went. grasp: the robot's grasp point (`data.trajectory.
+GRASP_POINT`, where its closed hand holds an object) goes where the person's hand held it
+(`human_grasp_point`: a point fixed in the person's wrist frame, scaled by the clip's hand), so
+the robot's hand closes on the object the person took, whatever the two hands' sizes. Both
+shifts are made in W before the anchor, so the table anchor and the paper's fit move the
+grasp point, not the wrist.
+
 Rotations are relative to `NOMINAL_WRIST` (palm down, fingers forward), the robot's own nominal
 wrist, so human and robot trajectories mean the same by the same numbers. The wrist frame of the
 keypoints is the robot wrist's: x along the fingers, z out of the palm; a left hand's keypoints
@@ -33,6 +41,7 @@ mirror the palm normal, so `wrist_frame` flips it for `HandSide.LEFT`.
 from __future__ import annotations
 
 import dataclasses
+import enum
 from typing import Any
 
 import numpy as np
@@ -102,6 +111,47 @@ REACH = Workspace(centre=(0.45, 0.0, 0.34), size=(0.60, 0.80, 0.32), uniform_sca
 DEFAULT_SCALE = ScaleMethod(clip_defaults.METRIC_SCALE)  # retarget.defaults
 
 
+class GraspTransfer(enum.StrEnum):
+    """Which point of the person's hand the robot's hand copies (see the module docstring)."""
+
+    WRIST = "wrist"  # the paper: the robot wrist on the person's wrist
+    GRASP = "grasp"  # the robot's grasp point on the person's
+
+
+# Where a person's closed hand holds a cup, in the keypoints' wrist frame (x along the fingers,
+# y towards the little finger of a right hand, z out of the palm), as fractions of the clip's
+# wrist-to-middle-knuckle length (keypoints 0 -> 9, 10-11 cm for adults): 0.6 of it ahead, 0.6
+# of it out of the palm (the centre of a 6-7 cm wide object held against the palm) and 0.2
+# towards the little finger. Measured on the synthetic corpus' human grasps (30 pick clips,
+# top and side grasps, the object's centre at the grasp: (0.064, 0.022, 0.063) m with a 0.107 m
+# knuckle length; README, session 12), a model of people's grasps and of nothing robot.
+HUMAN_GRASP = np.array([0.60, 0.20, 0.59])
+
+
+def human_grasp_point(keypoints_wrist: np.ndarray, side: HandSide | str = HandSide.RIGHT) -> np.ndarray:  # fmt: skip
+    """The person's grasp point (3,) m in their wrist frame from keypoints (..., 21, 3)
+    expressed in that frame (`keypoints_in_wrist_frame`): `HUMAN_GRASP` times the median
+    wrist-to-middle-knuckle length; y mirrored for a left hand, whose wrist frame's y points to
+    the thumb. Raises WristRetargetError when no frame gives a length."""
+    k = np.asarray(keypoints_wrist, dtype=np.float64).reshape(-1, 21, 3)
+    d = np.linalg.norm(k[:, 9] - k[:, 0], axis=-1)
+    d = d[np.isfinite(d) & (d > 0)]
+    if d.size == 0:
+        raise WristRetargetError("grasp transfer: no frame gives the hand's knuckle length")
+    o = HUMAN_GRASP * float(np.median(d))
+    if HandSide(side) is HandSide.LEFT:
+        o[1] = -o[1]
+    return o
+
+
+def shift_along_wrist(T: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Poses (..., 4, 4) with each origin moved by `offset` (3,) given in the pose's own frame
+    (p + R offset): from the wrist to a point of the hand, or back with -offset."""
+    out = np.array(T, dtype=np.float64)
+    out[..., :3, 3] += out[..., :3, :3] @ np.asarray(offset, dtype=np.float64)
+    return out
+
+
 @dataclasses.dataclass(frozen=True)
 class WristConfig:
     """pnp: PnP settings; keypoints: which of the 21 keypoints enter PnP (PAPER_16 or ALL_21);
@@ -117,7 +167,10 @@ class WristConfig:
     surface_height: with an anchor and a gravity estimate that measured the work surface's
     distance below the first camera (the surface method), scale the clip about the eye so that
     surface lies as far below it as the robot's table lies below the robot camera (kept within
-    `surface_scale_range`; outside it the clip is not rescaled and the diagnostics say so)."""
+    `surface_scale_range`; outside it the clip is not rescaled and the diagnostics say so);
+    transfer: which hand point the robot copies (`GraspTransfer`); robot_grasp_point: (3,) m, the
+    robot hand's grasp point in its wrist frame that `grasp` puts on the person's (the
+    embodiment's `data.trajectory.GRASP_POINT`; the clip pipeline fills it in)."""
 
     pnp: PnpConfig = dataclasses.field(default_factory=PnpConfig)
     keypoints: tuple[int, ...] = ALL_21
@@ -135,9 +188,17 @@ class WristConfig:
     surface_height: bool = True
     surface_scale_range: tuple[float, float] = (0.6, 1.6)
     table_z: float = TABLE_TOP_Z
+    transfer: GraspTransfer = GraspTransfer.WRIST
+    robot_grasp_point: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scale_method", ScaleMethod(self.scale_method))
+        object.__setattr__(self, "transfer", GraspTransfer(self.transfer))
+        if self.robot_grasp_point is not None:
+            point = tuple(float(v) for v in self.robot_grasp_point)
+            if len(point) != 3 or not all(np.isfinite(point)):
+                raise ValueError(f"robot_grasp_point must be 3 finite numbers (m), got {point}")
+            object.__setattr__(self, "robot_grasp_point", point)
         object.__setattr__(self, "anchor", WristAnchor(self.anchor))
         if isinstance(self.robot_camera, dict):
             object.__setattr__(self, "robot_camera", CameraPose.from_dict(self.robot_camera))
@@ -414,11 +475,21 @@ def retarget_wrist(
     T_w_c1 = world_from_first_camera(gravity.up_camera, config)
     T_w_wrist = np.full((n, 4, 4), np.nan)
     T_w_wrist[good] = T_w_c1 @ T_c1_ct[good] @ pnp.T_cam_obj[good]
+    grasp = None
+    if config.transfer is GraspTransfer.GRASP:
+        if config.robot_grasp_point is None:
+            raise ValueError(
+                "transfer 'grasp' needs robot_grasp_point (data.trajectory.GRASP_POINT)"
+            )
+        grasp = human_grasp_point(obj, side)
+        T_w_wrist[good] = shift_along_wrist(T_w_wrist[good], grasp)  # the person's point goes in
     surface_scale = surface_rescale(gravity, config)
     if surface_scale is not None:
         T_w_wrist[good, :3, 3] *= surface_scale  # about the first camera, W's origin
     if anchor is WristAnchor.TABLE:
         surface_scale = _through_the_table(T_w_wrist, good, T_w_c1, gravity, intrinsics, config)
+    if grasp is not None:  # ... and the robot wrist sits its own grasp point there
+        T_w_wrist[good] = shift_along_wrist(T_w_wrist[good], -np.asarray(config.robot_grasp_point))
     per_frame = robot_actions(T_w_wrist, config, augmentation)
     wrist = resample_rbf(per_frame, config.n_steps, times=times)
     duration = times[good][-1] - times[good][0]
@@ -467,6 +538,8 @@ def retarget_wrist(
         "outside_m": outside,
         "surface_distance_m": gravity.quality.get("surface_distance"),
         "surface_scale": surface_scale,
+        "transfer": config.transfer.value,
+        "human_grasp_point": None if grasp is None else grasp.tolist(),
     }
     return WristResult(wrist, T_w_wrist, per_frame, pnp, diagnostics)
 
