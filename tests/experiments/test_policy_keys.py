@@ -67,3 +67,43 @@ def test_the_prior_normaliser_keys_only_videodex_and_only_when_it_is_not_the_rob
 
     with pytest.raises(ConfigError, match="normalizer"):
         dataclasses.replace(scale, normalizer="merged")  # not a prior normaliser
+
+
+def test_the_grasp_transfer_keys_only_videodex_and_only_when_it_is_not_the_wrist(tmp_path):
+    """A grasp-transfer policy and its human dataset get their own keys; the wrist (the
+    paper's) keeps the keys of before the option, and a robot-only method ignores it."""
+    import dataclasses
+
+    import pytest
+
+    from videodex.experiments import stages
+    from videodex.experiments.recipe import ConfigError, Recipe
+    from videodex.experiments.stages import learner_key
+    from videodex.policy.config import Method
+
+    scale = SCALES["full"]
+    base = learner_key(scale.resolve(Recipe()))
+    assert "transfer" not in base
+    assert learner_key(scale.resolve(Recipe(transfer="wrist"))) == base
+    assert learner_key(scale.resolve(Recipe(transfer="grasp"))) == {**base, "transfer": "grasp"}
+    bc = learner_key(scale.resolve(Recipe(method=Method.BC_NDP)))
+    assert learner_key(scale.resolve(Recipe(method=Method.BC_NDP, transfer="grasp"))) == bc
+    on_grasp = dataclasses.replace(scale, transfer="grasp")
+    assert on_grasp.resolve(Recipe()).transfer == "grasp"
+    assert on_grasp.resolve(Recipe(transfer="wrist")).transfer == "wrist"
+    with pytest.raises(ConfigError, match="transfer"):
+        Recipe(transfer="elbow")
+    with pytest.raises(ConfigError, match="transfer"):
+        dataclasses.replace(scale, transfer="elbow")
+    # the human dataset's key: the same as before for the wrist, its own for the grasp
+    keys = []
+
+    class Cache:
+        def run(self, name, key, make):
+            keys.append((name, key))
+            return tmp_path / name
+
+    for transfer in ("wrist", "grasp"):
+        stages.human_dataset(Cache(), scale.resolve(Recipe(transfer=transfer)), "pick", scale)
+    (_, corpus), (_, wrist), (_, _), (_, grasp) = keys
+    assert "transfer" not in wrist and grasp == {**wrist, "transfer": "grasp"}

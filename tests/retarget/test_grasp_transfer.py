@@ -106,3 +106,45 @@ def test_grasp_transfer_without_a_robot_grasp_point_is_refused():
         WristConfig(robot_grasp_point=(0.1, np.nan, 0.0))
     with pytest.raises(ValueError):
         WristConfig(transfer="elbow")
+
+
+def _object_centre_in_wrist_frame(seed, task, side):
+    """Render synthetic clip `seed` and return (the object's centre at the grasp in the
+    keypoints' wrist frame (3,), the human grasp point of the clip's keypoints (3,))."""
+    from videodex.geometry.intrinsics import gopro_default as gopro
+    from videodex.synth.clip import fovy_deg, render_clip
+    from videodex.synth.config import SynthConfig
+    from videodex.synth.person import sample_person
+    from videodex.synth.scene import build_kitchen
+
+    cfg = SynthConfig(size=(128, 72), side=side)
+    clip = render_clip(seed, task, cfg)
+    # the object's size: the kitchen render_clip built from the same seed
+    rng = np.random.default_rng(seed)
+    kitchen = build_kitchen(rng, task, sample_person(rng, side), fovy_deg(gopro(*cfg.size)))
+    assert np.allclose(kitchen.objects.start, clip.T_world_object[0][:3, 3]), "rng order moved"
+    k = int(np.argmax(clip.times >= clip.phases["grasp"])) + 2  # the hand closed on it
+    T_obj = clip.T_world_object[k]
+    centre = T_obj[:3, :3] @ np.array([0.0, 0.0, kitchen.objects.size[1] / 2]) + T_obj[:3, 3]
+    T = wrist_frame(clip.keypoints_world[k], side)
+    local = se3.transform_points(se3.pose_inverse(T), centre[None])[0]
+    kp = keypoints_in_wrist_frame(clip.keypoints_world, side)
+    return local, human_grasp_point(kp, side)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("side", [HandSide.RIGHT, HandSide.LEFT])
+def test_the_human_grasp_point_is_where_synthetic_people_hold_the_object(side):
+    """On rendered synthetic clips (top and side grasps), the grasp point from the clip's own
+    keypoints lies within a few cm of the object's centre; the LEAP's point, which the robot
+    wrist copied before grasp transfer, lies about 7 cm off."""
+    errs, leap = [], []
+    for seed in range(2000, 2006):
+        truth, point = _object_centre_in_wrist_frame(seed, "pick", side)
+        errs.append(np.linalg.norm(point - truth))
+        o_r = GRASP_POINT[Embodiment.LEAP] * np.array(
+            [1.0, 1.0 if side is HandSide.RIGHT else -1.0, 1.0]
+        )
+        leap.append(np.linalg.norm(o_r - truth))
+    assert np.mean(errs) < 0.025 and max(errs) < 0.035, errs
+    assert np.mean(leap) > 0.05 and np.mean(errs) < 0.5 * np.mean(leap), (errs, leap)

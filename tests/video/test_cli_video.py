@@ -80,6 +80,18 @@ def test_retarget_command_end_to_end(tmp_path):
     d = json.loads(res.output[res.output.rindex('{"dataset"') :])  # after the progress bar
     assert d["ok"] == 2 and d["failed"] == 0 and Path(d["report"]).exists()
     assert TrajectoryStore(tmp_path / "ds").info.embodiment.value == "gripper"
+    # --transfer grasp: the gripper's TCP goes where the person held the object
+    grasp_args = [*args]
+    grasp_args[grasp_args.index("--out") + 1] = str(tmp_path / "ds-grasp")
+    res = runner.invoke(app, [*grasp_args, "--transfer", "grasp"])
+    assert res.exit_code == 0, res.output
+    wrist_ep = TrajectoryStore(tmp_path / "ds").read(0, with_image=False)
+    grasp_ep = TrajectoryStore(tmp_path / "ds-grasp").read(0, with_image=False)
+    assert grasp_ep.provenance["pipeline"]["transfer"] == "grasp"
+    assert grasp_ep.provenance["wrist"]["human_grasp_point"] is not None
+    assert not np.allclose(grasp_ep.wrist, wrist_ep.wrist)
+    res = runner.invoke(app, [*grasp_args, "--transfer", "elbow"])
+    assert res.exit_code == 2
     res = runner.invoke(app, [*args[:-2], "--engine", "ray"])
     try:
         import ray  # noqa: F401
