@@ -105,5 +105,5 @@ def test_the_grasp_transfer_keys_only_videodex_and_only_when_it_is_not_the_wrist
 
     for transfer in ("wrist", "grasp"):
         stages.human_dataset(Cache(), scale.resolve(Recipe(transfer=transfer)), "pick", scale)
-    (_, corpus), (_, wrist), (_, _), (_, grasp) = keys
+    _, (_, wrist), _, (_, grasp) = keys
     assert "transfer" not in wrist and grasp == {**wrist, "transfer": "grasp"}
