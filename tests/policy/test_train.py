@@ -179,3 +179,20 @@ def test_stage_normaliser_pretrains_on_the_human_statistics_and_keeps_the_robots
         bc[norm] = checkpoint.load(train(cfg, PCFG, tmp_path / f"bc-{norm}", finetune=robot,
                                          progress=False).checkpoint)["model"]  # fmt: skip
     assert all(torch.equal(bc["robot"][k], bc["stage"][k]) for k in bc["robot"])
+
+
+def test_stage_mean_normaliser_centres_each_stage_on_its_own_mean_in_the_robots_spread(datasets):
+    """The human stage is normalised about the human mean with the robot data's spread (no
+    rescale of the human paths); the robot stage and the saved normaliser are the robot's."""
+    from videodex.data.store import TrajectoryStore
+    from videodex.policy.train import _open_data
+
+    human, robot = datasets
+    data = _open_data(_tcfg(normalizer="stage-mean"), PCFG, human, robot)
+    h, r = TrajectoryStore(human).stats(), TrajectoryStore(robot).stats()
+    pre, fine = data.stage_stats
+    np.testing.assert_array_equal(pre.mean, h.mean)
+    np.testing.assert_array_equal(pre.scale, r.scale)
+    np.testing.assert_array_equal(fine.mean, r.mean)
+    np.testing.assert_array_equal(data.stats.mean, r.mean)
+    assert not np.allclose(h.mean, r.mean) and not np.allclose(h.scale, r.scale)

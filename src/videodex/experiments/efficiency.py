@@ -82,6 +82,8 @@ EXTRA_ROWS: dict[str, Recipe] = {
     # (`TrainConfig.normalizer`); BC-NDP has no pretraining stage
     "VideoDex-StageNorm": Recipe(normalizer="stage"),
     "VideoDex-RobotNorm": Recipe(normalizer="robot"),
+    # the human clips centred on their own mean, in the robot's spread (no rescale)
+    "VideoDex-StageMean": Recipe(normalizer="stage-mean"),
     # retargeting puts the robot's grasp point where the person held the object, or the robot
     # wrist on the person's (`retarget.wrist.GraspTransfer`), whatever the scale's default
     "VideoDex-GraspMap": Recipe(transfer="grasp"),

@@ -59,7 +59,7 @@ class VisualObjective(enum.StrEnum):
     LOCALISE = "localise"
 
 
-PRIOR_NORMALIZERS = ("robot", "stage")
+PRIOR_NORMALIZERS = ("robot", "stage", "stage-mean")
 
 
 def _transfer(value: str) -> str:
@@ -111,8 +111,9 @@ class Recipe:
     # the hand point whose position the policy predicts (`policy.config.ActionPoint`; None: the
     # scale's `action_point`)
     action_point: str | None = None
-    # how the human clips are normalised in pretraining (`TrainConfig.normalizer`: robot, stage;
-    # None: the scale's `normalizer`); a robot-only method has one stage, so it does not matter
+    # how the human clips are normalised in pretraining (`TrainConfig.normalizer`: robot, stage,
+    # stage-mean; None: the scale's `normalizer`); a robot-only method has one stage, so it does
+    # not matter
     normalizer: str | None = None
     # which point of the person's hand the robot's copies in retargeting
     # (`retarget.wrist.GraspTransfer`: wrist, grasp; None: the scale's `transfer`)

@@ -113,7 +113,7 @@ class PolicyConfig:
         return WRIST_DIM + self.hand_dim
 
 
-NORMALIZERS = ("robot", "merged", "stage")
+NORMALIZERS = ("robot", "merged", "stage", "stage-mean")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,7 +145,9 @@ class TrainConfig:
     # when there is no fine-tuning stage), "merged" (every stage's data, the old behaviour) or
     # "stage" (each stage's own data: the prior learns the human paths about their own mean and
     # spread, and fine-tuning starts from the robot's; the saved normaliser is still the robot
-    # data's, so a policy acts in the same numbers as with "robot")
+    # data's, so a policy acts in the same numbers as with "robot") or "stage-mean" (each stage
+    # centred on its own mean and scaled by the robot data's spread: the prior keeps the human
+    # paths' metric shape about their own centre, and the robot's numbers are the same)
     normalizer: str = "robot"
 
     def __post_init__(self) -> None:

@@ -241,6 +241,9 @@ def _open_data(
     elif train_cfg.normalizer == "stage":  # each stage its own; the policy keeps the last's
         per_stage = [store_stats(s, point) for s in stores]
         stats = per_stage[-1]
+    elif train_cfg.normalizer == "stage-mean":  # each stage's mean, the last one's spread
+        stats = store_stats(stages[-1][1], point)
+        per_stage = [dataclasses.replace(stats, mean=store_stats(s, point).mean) for s in stores]
     else:  # one normaliser for every method: the robot (fine-tuning) data alone
         stats = store_stats(stages[-1][1], point)
         per_stage = [stats] * len(stores)
