@@ -282,6 +282,11 @@ SCALES: dict[str, Scale] = {
         # VideoDex 0.52 / BC-NDP 0.455 on the grasp point, 0.462 / 0.460 on the wrist; the wrist
         # stays as the rows *-Wrist, and the paper's protocol (`full`) keeps it
         action_point="grasp",
+        # chosen on train objects (the same protocol, session 12): VideoDex with the robot's
+        # grasp point where the person's was 0.52 / 0.61 (pick) and 0.34 / 0.51 (place) at 10 /
+        # 25 demos, with the robot wrist on the person's 0.47 / 0.59 and 0.33 / 0.50 (BC-NDP
+        # 0.53 / 0.62, 0.24 / 0.43); the wrist stays as the row VideoDex-WristMap
+        transfer="grasp",
     ),
     "full": Scale(),
 }
