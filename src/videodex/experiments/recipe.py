@@ -62,22 +62,23 @@ class VisualObjective(enum.StrEnum):
 PRIOR_NORMALIZERS = ("robot", "stage", "stage-mean")
 
 
-def _transfer(value: str) -> str:
+def _choice(kind: type[enum.StrEnum], name: str, value: str) -> str:
+    """`value` as a member of `kind` (its string), or a ConfigError naming `name` and the
+    choices."""
     try:
-        return GraspTransfer(value).value
+        return kind(value).value
     except ValueError:
         raise ConfigError(
-            f"transfer must be one of {[t.value for t in GraspTransfer]}, got {value!r}"
+            f"{name} must be one of {[m.value for m in kind]}, got {value!r}"
         ) from None
+
+
+def _transfer(value: str) -> str:
+    return _choice(GraspTransfer, "transfer", value)
 
 
 def _action_point(value: str) -> str:
-    try:
-        return ActionPoint(value).value
-    except ValueError:
-        raise ConfigError(
-            f"action_point must be one of {[p.value for p in ActionPoint]}, got {value!r}"
-        ) from None
+    return _choice(ActionPoint, "action_point", value)
 
 
 @dataclasses.dataclass(frozen=True)
