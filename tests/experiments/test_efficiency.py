@@ -97,3 +97,20 @@ def test_a_variant_row_is_paired_with_its_own_baseline():
     assert baseline_of("VideoDex", rows) == "BC-NDP"
     assert baseline_of("VideoDex-Table-Point", rows) == "BC-NDP-Point"  # BC-NDP has no anchor
     assert baseline_of("VideoDex-Table", rows) == "BC-NDP"
+
+
+def test_the_oracle_row_joins_the_rows_asked_for():
+    """`--oracle` adds the oracle row to the default rows and to rows named by `--row` (it was
+    dropped when rows were named)."""
+    from videodex.experiments.efficiency import ORACLE_ROW, ROWS, study_rows
+
+    assert list(study_rows()) == list(ROWS)
+    assert list(study_rows(oracle=True)) == [*ROWS, ORACLE_ROW]
+    assert list(study_rows(("VideoDex", "BC-NDP"), oracle=True)) == [
+        "VideoDex",
+        "BC-NDP",
+        ORACLE_ROW,
+    ]
+    assert list(study_rows(("BC-NDP",))) == ["BC-NDP"]
+    with pytest.raises(ConfigError, match="no rows"):
+        study_rows(("VideoDex-Elbow",))

@@ -140,6 +140,22 @@ def paired_difference(
             "seeds": int(A.shape[0])}  # fmt: skip
 
 
+def study_rows(rows: tuple[str, ...] | None = None, oracle: bool = False) -> dict[str, Recipe]:
+    """The study's rows: `rows` by label (None: `ROWS`), plus the oracle row with `oracle`
+    whether or not `rows` names it. Raises ConfigError naming an unknown label."""
+    every = {**ROWS, **EXTRA_ROWS}
+    if rows is None:
+        table = dict(ROWS)
+    else:
+        unknown = [r for r in rows if r not in every]
+        if unknown:
+            raise ConfigError(f"efficiency has no rows {unknown}; it has {list(every)}")
+        table = {k: every[k] for k in rows}
+    if oracle:
+        table[ORACLE_ROW] = EXTRA_ROWS[ORACLE_ROW]
+    return table
+
+
 def run_efficiency(
     out: str | Path,
     scale: Scale,
@@ -166,15 +182,7 @@ def run_efficiency(
     use_counts = tuple(sorted(set(counts or COUNTS.get(scale_name, COUNTS["full"]))))
     if min(use_counts) < 1:
         raise ConfigError(f"demo counts must be >= 1, got {use_counts}")
-    every = {**ROWS, **EXTRA_ROWS}
-    table = dict(ROWS)
-    if oracle:
-        table[ORACLE_ROW] = EXTRA_ROWS[ORACLE_ROW]
-    if rows is not None:
-        unknown = [r for r in rows if r not in every]
-        if unknown:
-            raise ConfigError(f"efficiency has no rows {unknown}; it has {list(every)}")
-        table = {k: every[k] for k in rows}
+    table = study_rows(rows, oracle)
     for task in use_tasks:
         if max(use_counts) > scale.demos_for(task):
             raise ConfigError(f"{task.value}: {max(use_counts)} demos asked, the scale collects "
