@@ -235,17 +235,20 @@ def _open_data(
             f"policy hand_dim {policy_cfg.hand_dim} != dataset's {embodiment.hand_dim}"
         )
     point = policy_cfg.action_point.offset(embodiment)
-    if train_cfg.normalizer == "merged":
-        stats = merge_stats([store_stats(s, point) for s in stores])
+    norm = train_cfg.normalizer
+    # every store's own statistics where the normaliser uses them, else the last's alone (each
+    # computed once: with a grasp point they are a pass over the whole store)
+    own = [store_stats(s, point) for s in (stores if norm != "robot" else stores[-1:])]
+    if norm == "merged":
+        stats = merge_stats(own)
         per_stage = [stats] * len(stores)
-    elif train_cfg.normalizer == "stage":  # each stage its own; the policy keeps the last's
-        per_stage = [store_stats(s, point) for s in stores]
-        stats = per_stage[-1]
-    elif train_cfg.normalizer == "stage-mean":  # each stage's mean, the last one's spread
-        stats = store_stats(stages[-1][1], point)
-        per_stage = [dataclasses.replace(stats, mean=store_stats(s, point).mean) for s in stores]
+    elif norm == "stage":  # each stage its own; the policy keeps the last's
+        stats, per_stage = own[-1], own
+    elif norm == "stage-mean":  # each stage's mean, the last one's spread
+        stats = own[-1]
+        per_stage = [dataclasses.replace(stats, mean=o.mean) for o in own]
     else:  # one normaliser for every method: the robot (fine-tuning) data alone
-        stats = store_stats(stages[-1][1], point)
+        stats = own[-1]
         per_stage = [stats] * len(stores)
     datasets = {n: {"path": str(s.root), "fingerprint": s.fingerprint()} for n, s, _ in stages}
     tasks = sorted(set(stages[-1][1].column("task")))
