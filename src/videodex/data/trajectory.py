@@ -79,10 +79,9 @@ class Embodiment(enum.StrEnum):
 # 0.13 m ahead of the heel of the palm (`sim.experts.grasp.LeapGrasp.grip_ahead`), 0.02 m towards
 # the ring finger (its `side`: wrist -y) and about 0.05 m under the palm (the centre of a
 # 6-12 cm object whose top is 2 cm below it). Gripper: the TCP between the fingertips, 0.15 m
-# along the approach axis (`GripperGrasp.finger_z`). A person's is about (0.06, 0, 0.03) by the
-# same axes (0.6 of a 10-11 cm palm ahead, the palm's thickness under it); retargeted human clips
-# take the robot's point, so their grasp points lie about 7 cm ahead of where the person held
-# the object (README, session 11).
+# along the approach axis (`GripperGrasp.finger_z`). A person's lies about 7 cm less far ahead
+# (`retarget.wrist.HUMAN_GRASP`); retargeting with `GraspTransfer.GRASP` puts this point where the
+# person's was, with `WRIST` the robot wrist where the person's was.
 GRASP_POINT = {
     Embodiment.LEAP: np.array([0.13, -0.02, 0.05]),
     Embodiment.GRIPPER: np.array([0.0, 0.0, 0.15]),

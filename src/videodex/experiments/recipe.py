@@ -73,6 +73,12 @@ def _choice(kind: type[enum.StrEnum], name: str, value: str) -> str:
         ) from None
 
 
+def _normalizer(value: str, name: str = "normalizer") -> str:
+    if value not in PRIOR_NORMALIZERS:
+        raise ConfigError(f"{name} must be one of {PRIOR_NORMALIZERS}, got {value!r}")
+    return value
+
+
 def _transfer(value: str) -> str:
     return _choice(GraspTransfer, "transfer", value)
 
@@ -149,10 +155,8 @@ class Recipe:
             raise ConfigError(f"demos_per_object must be >= 1, got {self.demos_per_object}")
         if self.action_point is not None:
             object.__setattr__(self, "action_point", _action_point(self.action_point))
-        if self.normalizer not in (None, *PRIOR_NORMALIZERS):
-            raise ConfigError(
-                f"normalizer must be one of {PRIOR_NORMALIZERS}, got {self.normalizer!r}"
-            )
+        if self.normalizer is not None:
+            _normalizer(self.normalizer)
 
     @property
     def uses_human(self) -> bool:
@@ -205,10 +209,7 @@ class Scale:
         object.__setattr__(self, "visual_objective", VisualObjective(self.visual_objective))
         object.__setattr__(self, "transfer", _transfer(self.transfer))
         object.__setattr__(self, "action_point", _action_point(self.action_point))
-        if self.normalizer not in PRIOR_NORMALIZERS:
-            raise ConfigError(
-                f"scale.normalizer must be one of {PRIOR_NORMALIZERS}, got {self.normalizer!r}"
-            )
+        _normalizer(self.normalizer, "scale.normalizer")
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         for name in ("human_clips", "eval_episodes", "image_size", "workers"):
             if getattr(self, name) < 1:

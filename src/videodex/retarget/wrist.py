@@ -122,9 +122,10 @@ class GraspTransfer(enum.StrEnum):
 # y towards the little finger of a right hand, z out of the palm), as fractions of the clip's
 # wrist-to-middle-knuckle length (keypoints 0 -> 9, 10-11 cm for adults): 0.6 of it ahead, 0.6
 # of it out of the palm (the centre of a 6-7 cm wide object held against the palm) and 0.2
-# towards the little finger. Measured on the synthetic corpus' human grasps (30 pick clips,
-# top and side grasps, the object's centre at the grasp: (0.064, 0.022, 0.063) m with a 0.107 m
-# knuckle length; README, session 12), a model of people's grasps and of nothing robot.
+# towards the little finger. Measured on the synthetic corpus' human grasps (30 pick and 30
+# place clips, top and side grasps, the object's centre at the grasp: about (0.064, 0.021,
+# 0.063) m with a 0.107 m knuckle length; README, session 12), a model of people's grasps and of
+# nothing robot.
 HUMAN_GRASP = np.array([0.60, 0.20, 0.59])
 
 
