@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from videodex.policy import networks
 from videodex.policy.config import (
     METHODS,
     Architecture,
@@ -110,3 +111,52 @@ def test_bf16_stream_stays_close_and_keeps_float32_state():
     assert all(
         p.dtype == torch.float32 and p.grad.dtype == torch.float32 for p in half.parameters()
     )
+
+
+def _reference_output(x, layer, d, scale):
+    out = layer(x)
+    return out[:, :d], out[:, d:].mul(scale).view(x.shape[0], d, -1)
+
+
+@pytest.mark.parametrize("d,k", [(16, 300), (6, 300), (16, 30)])
+def test_ndp_output_equals_linear_split_scale_with_gradients(d, k):
+    """The NDP heads' fused last layer (`networks.ndp_output`) gives the plain layer's goal and
+    scaled weights and the same gradients of input, weight and bias; gradcheck in float64."""
+    torch.manual_seed(0)
+    layer = torch.nn.Linear(512, d + d * k)
+    x = torch.randn(32, 512, requires_grad=True)
+    g_goal, g_w = torch.randn(32, d), torch.randn(32, d, k)
+    results = []
+    for fn in (_reference_output, networks.ndp_output):
+        x.grad = None
+        layer.zero_grad()
+        goal, weights = fn(x, layer, d, 50.0)
+        assert weights.shape == (32, d, k) and weights.is_contiguous()
+        ((goal * g_goal).sum() + (weights * g_w).sum()).backward()
+        results.append((goal, weights, x.grad, layer.weight.grad, layer.bias.grad))
+    for got, want in zip(results[1], results[0], strict=True):
+        torch.testing.assert_close(got, want)
+    small = torch.nn.Linear(5, 3 + 3 * 4).double()
+    xd = torch.randn(4, 5, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(
+        lambda a, w, b: networks._NDPOutput.apply(a, w, b, 3, 7.0), (xd, small.weight, small.bias)
+    )
+
+
+def test_ndp_output_keeps_the_module_path_where_not_tall_in_autocast_or_inference():
+    """A weight wider than tall, autocast or no grad: the plain layer, split and scaled."""
+    wide = torch.nn.Linear(64, 2 + 2 * 10)
+    tall = torch.nn.Linear(8, 2 + 2 * 10)
+    assert (
+        "NDPOutput" not in networks.ndp_output(torch.randn(3, 64), wide, 2, 5.0)[1].grad_fn.name()
+    )
+    assert "NDPOutput" in networks.ndp_output(torch.randn(3, 8), tall, 2, 5.0)[1].grad_fn.name()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        _, w = networks.ndp_output(torch.randn(3, 8), tall, 2, 5.0)
+    assert "NDPOutput" not in w.grad_fn.name()
+    with torch.no_grad():  # inference: the plain layer's floats at every batch size
+        x = torch.randn(8, 8)
+        for got, want in zip(
+            networks.ndp_output(x, tall, 2, 5.0), _reference_output(x, tall, 2, 5.0), strict=True
+        ):
+            assert torch.equal(got, want)

@@ -17,6 +17,69 @@ from videodex.policy import dmp
 from videodex.policy.config import Architecture, PolicyConfig
 
 
+class _NDPOutput(torch.autograd.Function):
+    """The NDP head's last layer, fused with the split of its output: ``o = x W^T + b``, goal =
+    ``o[:, :d]``, forcing weights = ``scale * o[:, d:]`` as (B, d, K), for a weight taller than
+    wide (the heads' last layer at N = 300: 512 -> 4816). The same products and the same
+    elementwise operations as ``linear`` + ``split`` + ``mul``, so the same floats (tested),
+    arranged for speed: the weight is the GEMM's long operand (``(W x^T + b)^T`` forward,
+    ``(W^T g^T)^T`` for the input's gradient; at batch 32 the usual arrangement makes MKL pack
+    the whole weight for 32 output rows), and the scaled weights are written once, contiguous,
+    with their gradient written once into the layer's (benchmarks/train.py measures it)."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, d: int, scale: float):
+        ctx.save_for_backward(x, weight)
+        ctx.d, ctx.scale = d, scale
+        out_t = torch.addmm(bias.unsqueeze(1), weight, x.t())  # (d + d K, B)
+        goal = out_t[:d].t().contiguous()
+        flat = x.new_empty((x.shape[0], weight.shape[0] - d))
+        torch.mul(out_t[d:].t(), scale, out=flat)
+        return goal, flat.view(x.shape[0], d, -1)
+
+    @staticmethod
+    def backward(ctx, grad_goal, grad_weights):
+        x, weight = ctx.saved_tensors
+        d = ctx.d
+        grad = x.new_empty((x.shape[0], weight.shape[0]))
+        grad[:, :d] = grad_goal
+        torch.mul(grad_weights.reshape(x.shape[0], -1), ctx.scale, out=grad[:, d:])
+        need = ctx.needs_input_grad
+        grad_x = torch.mm(weight.t(), grad.t()).t() if need[0] else None
+        grad_w = torch.mm(grad.t(), x) if need[1] else None
+        grad_b = grad.sum(0) if need[2] else None
+        return grad_x, grad_w, grad_b, None, None
+
+
+def ndp_output(
+    x: torch.Tensor, layer: nn.Linear, d: int, scale: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(goal (B, d), forcing weights (B, d, K)) from the NDP head's last layer: ``o = layer(x)``,
+    ``o[:, :d]`` and ``scale * o[:, d:]``; by :class:`_NDPOutput` when training (grad enabled)
+    with a 2-D input and a weight taller than wide, outside autocast. Inference keeps the plain
+    layer: at some batch sizes (8, say) MKL's two arrangements round differently, and a policy's
+    predictions must not depend on this speed-up."""
+    w, b = layer.weight, layer.bias
+    if (
+        torch.is_grad_enabled()
+        and x.dim() == 2
+        and b is not None
+        and w.shape[0] > w.shape[1]
+        and not torch.is_autocast_enabled(x.device.type)
+    ):
+        return _NDPOutput.apply(x, w, b, d, scale)
+    return split_ndp_output(layer(x), d, scale)
+
+
+def split_ndp_output(out: torch.Tensor, d: int, scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(goal, scale * weights as (B, d, K)) from the last layer's (B, d + d K) output."""
+    # split, not two slices: its backward is one concatenation (two slices' would each
+    # zero-fill a full-size gradient and add them).
+    goal, flat = torch.split(out, [d, out.shape[-1] - d], dim=-1)
+    # One elementwise pass from the strided slice to contiguous (B, d, K) weights.
+    return goal, flat.mul(scale).view(*flat.shape[:-1], d, -1)
+
+
 def mlp(d_in: int, hidden: int, d_out: int, n_hidden: int = 2) -> nn.Sequential:
     layers: list[nn.Module] = []
     d = d_in
@@ -58,14 +121,14 @@ class NDPStream(nn.Module):
         self.head = mlp(cfg.hidden, cfg.hidden, d + d * self.n_coef, n_hidden=1)
 
     def forward(self, h: torch.Tensor, y0: torch.Tensor) -> torch.Tensor:
+        scale = self.cfg.ndp_weight_scale
         if self.bf16:
             with torch.autocast(h.device.type, dtype=torch.bfloat16):
                 out = self.head(torch.relu(self.trunk(h))).float()
+            goal, weights = split_ndp_output(out, self.d, scale)
         else:
-            out = self.head(torch.relu(self.trunk(h)))
-        goal = out[:, : self.d]
-        # One elementwise pass from the strided slice to contiguous (B, d, N) weights.
-        weights = out[:, self.d :].mul(self.cfg.ndp_weight_scale).view(-1, self.d, self.n_coef)
+            hidden = self.head[1](self.head[0](torch.relu(self.trunk(h))))
+            goal, weights = ndp_output(hidden, self.head[2], self.d, scale)
         kw = {"alpha_z": self.cfg.alpha_z, "n_steps": self.cfg.n_steps}
         if self.reduced_basis:
             return dmp.rollout_reduced(y0, goal, weights, n_basis=self.n_basis, **kw)
