@@ -8,12 +8,12 @@ Prints one JSON line with:
              >= 60; BLAS on one thread, as in the pipeline), tracked fraction - for the current
              settings ("after") and the settings before the speed work
              (`OdometryConfig.before_speedup()`: 500 tracks, 21 px LK window, every track
-             forward-backward checked), run alternately on the same clips (best of --repeats
-             CPU times per clip)
+             forward-backward checked), run alternately on the same --odometry-clips clips
+             (12; best of --repeats CPU times per clip); ATE mean and median over clips
   reloc      relocalisation after a run of blank frames: lost / relocalised frame ranges,
              ATE over all tracked frames (one similarity for both sides of the gap)
   surface    surface-gravity error in deg from a rendered depth map with 1 % depth noise
-             (target <= 2 deg)
+             (target <= 2 deg; refused: views the estimator refused, e.g. too little floor)
   composed   the whole chain (odometry with the hand masked, surface gravity, PnP, workspace
              fit, 200-step RBF resampling) against the truth in the robot frame: position error
              cm and rotation error deg per odometry scale method - oracle (similarity fit to the
@@ -46,6 +46,7 @@ from threadpoolctl import threadpool_limits
 
 from videodex.geometry import so3
 from videodex.geometry.bundle import absolute_trajectory_error, umeyama
+from videodex.geometry.errors import EstimationError
 from videodex.geometry.frames import camera_in_world_from_up
 from videodex.geometry.gravity import estimate_gravity
 from videodex.geometry.intrinsics import gopro_default
@@ -132,6 +133,7 @@ def bench_odometry(rng: np.random.Generator, n_clips: int, n_frames: int, repeat
     return {
         name: {
             "ate_pct_path_mean": round(float(np.mean(v["ate"])), 3),
+            "ate_pct_path_median": round(float(np.median(v["ate"])), 3),
             "ate_pct_path_max": round(float(np.max(v["ate"])), 3),
             "tracked_fraction": round(float(np.mean(v["tracked"])), 3),
             "fps_one_core": round(float(np.median(v["fps"])), 1),
@@ -164,7 +166,7 @@ def bench_reloc(n_clips: int) -> dict:
 
 def bench_surface(rng: np.random.Generator, n_trials: int) -> dict:
     cam = gopro_default(640, 360)
-    errs = []
+    errs, refused = [], 0
     planes = textured_room(rng)
     for _ in range(n_trials):
         R = camera_rotation(rng.uniform(15, 55), rng.uniform(-10, 10), rng.uniform(-180, 180))
@@ -172,12 +174,17 @@ def bench_surface(rng: np.random.Generator, n_trials: int) -> dict:
             planes, make_pose(R, [rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 1.5]), cam
         )
         depth = depth * (1 + rng.normal(scale=0.01, size=depth.shape))
-        est = estimate_gravity("surface", depth=depth, intrinsics=cam, rng=rng)
+        try:
+            est = estimate_gravity("surface", depth=depth, intrinsics=cam, rng=rng)
+        except EstimationError:  # e.g. too little floor in view: a refusal, counted
+            refused += 1
+            continue
         up = R.T @ np.array([0.0, 0.0, 1.0])
         errs.append(np.degrees(np.arccos(np.clip(est.up_camera @ up, -1, 1))))
     return {
         "err_deg_mean": round(float(np.mean(errs)), 3),
         "err_deg_max": round(float(np.max(errs)), 3),
+        "refused": refused,
     }
 
 
@@ -262,16 +269,24 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=90)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=2, help="odometry timing repeats per clip")
+    ap.add_argument(
+        "--odometry-clips",
+        type=int,
+        default=12,
+        help="clips of the odometry comparison (12: over 3, one clip moves the mean ATE by "
+        "0.1 points of path and the two settings' order flips)",
+    )
     args = ap.parse_args()
     cv2.setNumThreads(1)
-    rng = np.random.default_rng(args.seed)
+    # One generator per section, so that one section's draws do not depend on another's size.
+    rngs = [np.random.default_rng([args.seed, i]) for i in range(4)]
     result = {
         "benchmark": "wrist",
-        "pnp": bench_pnp(rng, args.clips),
-        "odometry": bench_odometry(rng, args.clips, args.frames, args.repeats),
+        "pnp": bench_pnp(rngs[0], args.clips),
+        "odometry": bench_odometry(rngs[1], args.odometry_clips, args.frames, args.repeats),
         "reloc": bench_reloc(args.clips),
-        "surface": bench_surface(rng, 10),
-        "composed": bench_composed(rng, args.clips),
+        "surface": bench_surface(rngs[2], 10),
+        "composed": bench_composed(rngs[3], args.clips),
         "targets": {
             "pnp_rot_deg": 2.0,
             "pnp_trans_cm": 1.0,
