@@ -21,8 +21,9 @@ class _NDPOutput(torch.autograd.Function):
     """The NDP head's last layer, fused with the split of its output: ``o = x W^T + b``, goal =
     ``o[:, :d]``, forcing weights = ``scale * o[:, d:]`` as (B, d, K), for a weight taller than
     wide (the heads' last layer at N = 300: 512 -> 4816). The same products and the same
-    elementwise operations as ``linear`` + ``split`` + ``mul``, so the same floats (tested),
-    arranged for speed: the weight is the GEMM's long operand (``(W x^T + b)^T`` forward,
+    elementwise operations as ``linear`` + ``split`` + ``mul`` (at batch 32 the same floats on
+    the machines measured, and five Adam steps of a whole policy bit for bit; the test allows
+    float rounding), arranged for speed on CPU: the weight is the GEMM's long operand (``(W x^T + b)^T`` forward,
     ``(W^T g^T)^T`` for the input's gradient; at batch 32 the usual arrangement makes MKL pack
     the whole weight for 32 output rows), and the scaled weights are written once, contiguous,
     with their gradient written once into the layer's (benchmarks/train.py measures it)."""
@@ -56,12 +57,14 @@ def ndp_output(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(goal (B, d), forcing weights (B, d, K)) from the NDP head's last layer: ``o = layer(x)``,
     ``o[:, :d]`` and ``scale * o[:, d:]``; by :class:`_NDPOutput` when training (grad enabled)
-    with a 2-D input and a weight taller than wide, outside autocast. Inference keeps the plain
-    layer: at some batch sizes (8, say) MKL's two arrangements round differently, and a policy's
-    predictions must not depend on this speed-up."""
+    on CPU with a 2-D input and a weight taller than wide, outside autocast. Inference keeps the
+    plain layer: at some batch sizes (8, say) MKL's two arrangements round differently, and a
+    policy's predictions must not depend on this speed-up. GPUs keep it too (not measured
+    there)."""
     w, b = layer.weight, layer.bias
     if (
         torch.is_grad_enabled()
+        and x.device.type == "cpu"
         and x.dim() == 2
         and b is not None
         and w.shape[0] > w.shape[1]
