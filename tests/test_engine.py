@@ -19,7 +19,16 @@ import numpy as np
 import pytest
 
 from videodex import engine
-from videodex.engine import ClusterError, EngineError, Outcome, Workers, check_engine, run_map
+from videodex.engine import (
+    ClusterError,
+    EngineError,
+    JobInterrupted,
+    Outcome,
+    Workers,
+    check_engine,
+    run_map,
+    stop_on_signals,
+)
 
 
 def _tree():
@@ -264,3 +273,27 @@ def test_engine_ray_without_the_package_is_refused_in_one_line(command, tmp_path
     assert res.exit_code == 2, res.output
     [line] = [x for x in res.output.splitlines() if x.startswith("error:")]
     assert "engine 'ray' needs the `ray` package, which is not installed here" in line
+
+
+def test_a_signal_inside_signals_held_is_raised_when_the_block_ends():
+    """A stop signal during a held block (a store's flush) lets the block finish, then raises
+    JobInterrupted; outside one it raises at once; held blocks nest."""
+    from videodex.engine import signals_held
+
+    steps = []
+    with pytest.raises(JobInterrupted) as info, stop_on_signals():
+        with signals_held():
+            with signals_held():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)  # the handler has run by now
+                steps.append("inner end")
+            steps.append("outer end")
+        steps.append("after")  # not reached: raised as the outer block ended
+    assert steps == ["inner end", "outer end"] and info.value.code == 143
+    with pytest.raises(JobInterrupted), stop_on_signals():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        steps.append("unheld")  # not reached
+    assert "unheld" not in steps
+    with signals_held():  # outside stop_on_signals: nothing held, nothing raised
+        pass

@@ -39,7 +39,9 @@ whole process group, and the parent, not each worker, decides what to keep. Insi
 `stop_on_signals` SIGTERM / SIGINT raise `JobInterrupted` in the main thread (later signals are
 ignored while the job cleans up): a job catches nothing, its `finally` stops the workers and
 publishes what finished, `interrupted_message` says what was kept, and, uncaught, the
-`SystemExit` exits with status 128 + signal (143, 130).
+`SystemExit` exits with status 128 + signal (143, 130). A signal that arrives inside
+`signals_held` (a store's flush) is raised when that block ends, not in its middle: an
+exception at an arbitrary point of a flush could undo a shard the index already lists.
 
 Ray is set up one way for every command: joined at an address (or `RAY_ADDRESS`), else a local
 instance with its session files in a temp dir of our own and auth off (a local instance needs
@@ -439,14 +441,46 @@ def stop_on_signals(signals: tuple[int, ...] = (signal.SIGTERM, signal.SIGINT)) 
     def handler(signum: int, frame: object) -> None:
         for s in signals:
             signal.signal(s, signal.SIG_IGN)
+        if _HELD.depth:  # inside signals_held: raised when that block ends
+            _HELD.pending = signum
+            return
         raise JobInterrupted(signum)
 
     old = {s: signal.signal(s, handler) for s in signals}
     try:
         yield
     finally:
+        _HELD.pending = None
         for s, h in old.items():
             signal.signal(s, h)
+
+
+@dataclasses.dataclass
+class _Held:
+    depth: int = 0
+    pending: int | None = None
+
+
+_HELD = _Held()
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """A block that a stop signal must not cut in half (a store's flush): inside
+    `stop_on_signals`, a signal that arrives during it raises `JobInterrupted` when it ends (if
+    it ended normally; an error it raised goes on as it is). Nests; no-op off the main
+    thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _HELD.depth += 1
+    try:
+        yield
+    finally:
+        _HELD.depth -= 1
+    if not _HELD.depth and _HELD.pending is not None:
+        signum, _HELD.pending = _HELD.pending, None
+        raise JobInterrupted(signum)
 
 
 def stop_executor(pool: cf.ProcessPoolExecutor, timeout: float = 5.0) -> None:

@@ -254,3 +254,41 @@ def test_cli_data_repair_rebuilds_a_lost_index(tmp_path):
     assert TrajectoryStore(root).episode_ids == ["ep0", "ep1", "ep2"]
     res = runner.invoke(data_app, ["repair", str(tmp_path / "nothing")])
     assert res.exit_code == 2 and "nothing to repair" in res.output
+
+
+def test_an_error_after_the_index_was_replaced_keeps_the_published_shard(tmp_path, monkeypatch):
+    """A flush whose index write fails after its os.replace (a signal landing there, before
+    session 13's `signals_held`) left an index naming a shard it had deleted. Now the shard stays
+    and every published episode reads; a failure before the replace still removes the shard."""
+    import videodex.data.store as st
+
+    real = st._write_index
+
+    def replace_then_fail(root, index):
+        real(root, index)
+        raise KeyboardInterrupt("after the replace")
+
+    with TrajectoryStore(tmp_path / "ds", create=True, flush_every=10) as store:
+        store.append(make_traj(0), "ep0")
+        store.flush()
+        store.append(make_traj(1), "ep1")
+        monkeypatch.setattr(st, "_write_index", replace_then_fail)
+        with pytest.raises(KeyboardInterrupt):
+            store.flush()
+        monkeypatch.setattr(st, "_write_index", real)
+    back = TrajectoryStore(tmp_path / "ds")
+    assert back.episode_ids == ["ep0", "ep1"]
+    np.testing.assert_array_equal(back.read(1).image, make_traj(1).image)
+
+    def fail_before(root, index):
+        raise OSError("disk full")
+
+    with TrajectoryStore(tmp_path / "ds") as store:
+        store.append(make_traj(2), "ep2")
+        monkeypatch.setattr(st, "_write_index", fail_before)
+        with pytest.raises(OSError):
+            store.flush()
+        monkeypatch.setattr(st, "_write_index", real)
+        store._buffer.clear()  # the failed episode is not retried on leaving the block
+    assert TrajectoryStore(tmp_path / "ds").episode_ids == ["ep0", "ep1"]
+    assert sorted(p.name for p in (tmp_path / "ds" / "shards").iterdir()) == ["000000", "000001"]

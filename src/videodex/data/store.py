@@ -63,6 +63,7 @@ import pyarrow.parquet as pq
 from videodex.data.atomic import atomic_write_bytes, atomic_write_json
 from videodex.data.stats import NormStats, compute_stats
 from videodex.data.trajectory import Embodiment, Source, Task, Trajectory
+from videodex.engine import signals_held
 
 log = logging.getLogger(__name__)
 
@@ -277,9 +278,15 @@ class TrajectoryStore:
 
     def flush(self) -> None:
         """Write buffered episodes as one shard and publish them in the index, under the lock:
-        merged into what other writers published meanwhile (an id already there is skipped)."""
+        merged into what other writers published meanwhile (an id already there is skipped).
+        A stop signal (`engine.stop_on_signals`) that arrives meanwhile takes effect when the
+        flush has finished."""
         if not self._buffer:
             return
+        with signals_held():
+            self._flush()
+
+    def _flush(self) -> None:
         rows = [
             (eid, t.task.value, t.source.value, json.dumps(
                 {k: v for k, v in t.provenance.items() if k != "episode_id"},
@@ -305,7 +312,10 @@ class TrajectoryStore:
                 try:
                     _write_index(self.root, index)
                 except BaseException:
-                    shutil.rmtree(final, ignore_errors=True)  # never published: nobody reads it
+                    # Never published, nobody reads it - unless the index was replaced before
+                    # the error (after its os.replace): then the shard stays.
+                    if not _index_lists_shard(self.root, shard):
+                        shutil.rmtree(final, ignore_errors=True)
                     raise
         self._index = index
         self._ids = set(index["episode_id"])
@@ -444,6 +454,17 @@ def _read_index(root: Path) -> dict[str, list[Any]]:
         raise DatasetError(
             f"{path}: unreadable index ({e}); `videodex data repair {root}` rebuilds it"
         ) from e
+
+
+def _index_lists_shard(root: Path, shard: int) -> bool:
+    """Whether the index on disk names `shard` (no index: no; one that cannot be read: yes,
+    keep the shard)."""
+    if not (root / "index.parquet").exists():
+        return False
+    try:
+        return shard in set(_read_index(root)["shard"])
+    except Exception:
+        return True
 
 
 def _write_index(root: Path, index: dict[str, list[Any]]) -> None:
