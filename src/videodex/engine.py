@@ -467,8 +467,9 @@ _HELD = _Held()
 @contextlib.contextmanager
 def signals_held() -> Iterator[None]:
     """A block that a stop signal must not cut in half (a store's flush): inside
-    `stop_on_signals`, a signal that arrives during it raises `JobInterrupted` when it ends (if
-    it ended normally; an error it raised goes on as it is). Nests; no-op off the main
+    `stop_on_signals`, a signal that arrives during it raises `JobInterrupted` when it ends. If
+    the block raised, its error goes on as it is and the signal stays pending for the next held
+    block's end (a job that caught the error must still stop). Nests; no-op off the main
     thread."""
     if threading.current_thread() is not threading.main_thread():
         yield
