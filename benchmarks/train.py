@@ -230,7 +230,7 @@ def traffic(forward: Callable[[], torch.Tensor], head: torch.nn.Module) -> dict[
     }
 
 
-def triad_gbs(a: torch.Tensor, b: torch.Tensor, c: torch.Tensor) -> float:
+def bandwidth_gbs(a: torch.Tensor, b: torch.Tensor, c: torch.Tensor) -> float:
     """The faster of the triad (16 B per element with the write-allocate) and ``a += b``
     (12 B), in GB/s."""
     t0 = time.perf_counter()
@@ -262,13 +262,13 @@ def roofline(rounds: int, steps: int) -> dict:
     a, b, c = (torch.ones(TRIAD_ELEMS) for _ in range(3))
     x, y = torch.randn(GEMM_SIZE, GEMM_SIZE), torch.randn(GEMM_SIZE, GEMM_SIZE)
     xb, yb = x.bfloat16(), y.bfloat16()
-    triad_gbs(a, b, c), gemm_gflops(x, y), gemm_gflops(xb, yb)
+    bandwidth_gbs(a, b, c), gemm_gflops(x, y), gemm_gflops(xb, yb)
     bw, peak, peak_bf16 = [], [], []
     sps: dict[str, list[float]] = {k: [] for k in variants}
     adam: dict[str, list[float]] = {k: [] for k in variants}
     load0 = os.getloadavg()[0]
     for _ in range(rounds):
-        bw.append(statistics.median(triad_gbs(a, b, c) for _ in range(3)))
+        bw.append(statistics.median(bandwidth_gbs(a, b, c) for _ in range(3)))
         peak.append(gemm_gflops(x, y))
         peak_bf16.append(gemm_gflops(xb, yb))
         for k, (step, _, _) in setups.items():
@@ -284,7 +284,7 @@ def roofline(rounds: int, steps: int) -> dict:
     out = {
         "rounds": rounds,
         "steps_per_round": steps,
-        "triad_gbs": round(med(bw), 1),
+        "bandwidth_gbs": round(med(bw), 1),
         "gemm512_gflops": round(med(peak), 1),
         "gemm512_bf16_gflops": round(med(peak_bf16), 1),
         "loadavg_1min": [round(load0, 2), round(os.getloadavg()[0], 2)],
@@ -320,7 +320,7 @@ def roofline(rounds: int, steps: int) -> dict:
 def print_table(r: dict) -> None:
     print(
         f"training roofline, batch {BATCH}, cached features, fused Adam, {torch.get_num_threads()}"
-        f" threads; bandwidth {r['triad_gbs']} GB/s, GEMM {r['gemm512_gflops']} GFLOP/s (bf16 "
+        f" threads; bandwidth {r['bandwidth_gbs']} GB/s, GEMM {r['gemm512_gflops']} GFLOP/s (bf16 "
         f"{r['gemm512_bf16_gflops']}); medians of {r['rounds']} interleaved rounds (shared "
         f"machine, 1-min load {r['loadavg_1min']})"
     )

@@ -23,10 +23,11 @@ class _NDPOutput(torch.autograd.Function):
     wide (the heads' last layer at N = 300: 512 -> 4816). The same products and the same
     elementwise operations as ``linear`` + ``split`` + ``mul`` (at batch 32 the same floats on
     the machines measured, and five Adam steps of a whole policy bit for bit; the test allows
-    float rounding), arranged for speed on CPU: the weight is the GEMM's long operand (``(W x^T + b)^T`` forward,
-    ``(W^T g^T)^T`` for the input's gradient; at batch 32 the usual arrangement makes MKL pack
-    the whole weight for 32 output rows), and the scaled weights are written once, contiguous,
-    with their gradient written once into the layer's (benchmarks/train.py measures it)."""
+    float rounding), arranged for speed on CPU: the weight is the GEMM's long operand
+    (``(W x^T + b)^T`` forward, ``(W^T g^T)^T`` for the input's gradient; at batch 32 the usual
+    arrangement makes MKL pack the whole weight for 32 output rows), and the scaled weights are
+    written once, contiguous, with their gradient written once into the layer's
+    (benchmarks/train.py measures it)."""
 
     @staticmethod
     def forward(ctx, x, weight, bias, d: int, scale: float):
